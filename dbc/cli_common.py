@@ -1,0 +1,46 @@
+"""Command-line pieces shared by the three programs (bench, tcu, plant-node)."""
+
+from __future__ import annotations
+
+import argparse
+
+CLOCKS = ("lockstep", "realtime")
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--interface``, ``--channel``, ``--port``, ``--bitrate`` and ``--clock``."""
+    group = parser.add_argument_group("bus")
+    group.add_argument(
+        "--interface",
+        help="python-can interface: udp_multicast (alias udp; default), socketcan (alias vcan), "
+        "virtual, pcan, kvaser, vector, ...; else python-can's CAN_INTERFACE / ~/.canrc",
+    )
+    group.add_argument(
+        "--channel",
+        help="channel: multicast group for udp (default 239.74.163.2), vcan0/can0 for socketcan",
+    )
+    group.add_argument("--port", type=int, help="udp_multicast port (default 43113)")
+    group.add_argument("--bitrate", type=int, help="bit rate of a real CAN card (bit/s)")
+    group.add_argument(
+        "--clock",
+        choices=CLOCKS,
+        default="lockstep",
+        help="lockstep: the plant is the time master (simulation); realtime: wall clock (HIL)",
+    )
+    group.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="seconds of wall time to wait for a lockstep partner (default 2)",
+    )
+
+
+def bus_options(args: argparse.Namespace) -> dict[str, int]:
+    """Extra python-can keyword arguments from the parsed bus flags."""
+    options: dict[str, int] = {}
+    if args.port is not None:
+        options["port"] = args.port
+    if args.bitrate is not None:
+        options["bitrate"] = args.bitrate
+    return options

@@ -1,0 +1,361 @@
+"""Packer and parser of the bus contract, with E2E counters, checksums and health.
+
+In the manner of opendbc's ``CANPacker``/``CANParser``:
+
+* :class:`Packer` builds a :class:`can.Message` from a message name and physical
+  signal values, sets the sender's source address in the ID, fills the rolling
+  counter and the checksum or CRC, and saturates values to the DBC range
+  (counting each saturation: a request the bus cannot carry is clipped, not
+  silently wrapped).
+* :class:`Parser` decodes a received frame or rejects it, counting every
+  rejection per message and reason (:class:`Reject`): unknown ID, wrong DLC,
+  bad checksum, repeated or skipped counter, the node's own echoed frame, a
+  sender not allowed to send that message, undecodable or out-of-range data.
+  It feeds a :class:`~dbc.health.MessageHealth` and exposes :meth:`Parser.valid`.
+
+Only whole frames cross this boundary; the cores above see decoded signals.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from collections import Counter
+from collections.abc import Collection, Iterable, Mapping
+from dataclasses import dataclass
+from typing import cast
+
+import can
+from cantools.database.can import Message
+
+from dbc.database import (
+    CHECKSUM_SIGNAL,
+    COUNTER_SIGNAL,
+    CRC_SIGNAL,
+    Contract,
+    E2EProfile,
+    MessageSpec,
+)
+from dbc.e2e import COUNTER_MODULO, counter_step, data_id_bytes, j1939_tsc1_checksum, message_crc
+from dbc.errors import EncodeError
+from dbc.health import MessageHealth
+
+SignalValues = Mapping[str, float]
+
+
+def decode_values(message: Message, data: bytes) -> dict[str, float]:
+    """Physical values of ``data`` (choices as numbers, not names).
+
+    :raises Exception: whatever cantools raises on undecodable data.
+    """
+    return cast(dict[str, float], message.decode(data, decode_choices=False, scaling=True))
+
+
+class Reject(enum.Enum):
+    """Why a received frame was dropped."""
+
+    NOT_DATA_FRAME = "not_data_frame"  # remote, error, standard-ID or CAN FD frame
+    UNKNOWN_ID = "unknown_id"
+    OWN_ECHO = "own_echo"  # our own frame delivered back (udp_multicast does this)
+    FOREIGN_SOURCE = "foreign_source"  # sender address not allowed for this message
+    WRONG_DLC = "wrong_dlc"
+    BAD_CHECKSUM = "bad_checksum"
+    COUNTER_REPEATED = "counter_repeated"
+    COUNTER_SKIPPED = "counter_skipped"
+    BAD_DATA = "bad_data"  # cannot be decoded
+    OUT_OF_RANGE = "out_of_range"  # a signal outside its DBC range
+
+
+@dataclass(frozen=True, slots=True)
+class Decoded:
+    """An accepted frame: message name, sender address and physical values."""
+
+    name: str
+    source: int
+    signals: dict[str, float]
+
+
+class _E2ELayout:
+    """Where the counter and checksum sit in one message's payload."""
+
+    __slots__ = (
+        "checksum_byte",
+        "checksum_shift",
+        "counter_byte",
+        "counter_shift",
+        "crc_byte",
+        "data_id",
+        "profile",
+    )
+
+    def __init__(self, spec: MessageSpec) -> None:
+        self.profile = spec.e2e
+        self.data_id = data_id_bytes(spec.pgn)
+        self.counter_byte = self.counter_shift = 0
+        self.crc_byte = self.checksum_byte = self.checksum_shift = 0
+        if spec.e2e is E2EProfile.NONE:
+            return
+        counter = spec.message.get_signal_by_name(COUNTER_SIGNAL)
+        self.counter_byte, self.counter_shift = divmod(counter.start, 8)
+        if spec.e2e is E2EProfile.CRC8_SAE_J1850:
+            self.crc_byte = spec.message.get_signal_by_name(CRC_SIGNAL).start // 8
+        else:
+            checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
+            self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
+
+    def read_counter(self, data: bytes | bytearray) -> int:
+        return (data[self.counter_byte] >> self.counter_shift) & 0x0F
+
+    def seal(self, arbitration_id: int, data: bytearray) -> None:
+        """Write the checksum or CRC into ``data`` (counter already set)."""
+        if self.profile is E2EProfile.CRC8_SAE_J1850:
+            data[self.crc_byte] = message_crc(self.data_id, data, self.crc_byte)
+        elif self.profile is E2EProfile.J1939_TSC1:
+            mask = 0x0F << self.checksum_shift
+            data[self.checksum_byte] &= ~mask & 0xFF
+            checksum = j1939_tsc1_checksum(arbitration_id, data)
+            data[self.checksum_byte] |= checksum << self.checksum_shift
+
+    def intact(self, arbitration_id: int, data: bytes | bytearray) -> bool:
+        if self.profile is E2EProfile.CRC8_SAE_J1850:
+            return data[self.crc_byte] == message_crc(self.data_id, data, self.crc_byte)
+        if self.profile is E2EProfile.J1939_TSC1:
+            got = (data[self.checksum_byte] >> self.checksum_shift) & 0x0F
+            return got == j1939_tsc1_checksum(arbitration_id, data)
+        return True
+
+
+class _TxMessage:
+    """Pre-computed packing data of one message for one sender."""
+
+    __slots__ = ("e2e", "frame_id", "has_e2e", "message", "name", "ranges", "signal_names")
+
+    def __init__(self, spec: MessageSpec, source_address: int) -> None:
+        self.name = spec.name
+        self.message = spec.message
+        self.frame_id = spec.frame_id(source_address)
+        self.e2e = _E2ELayout(spec)
+        self.has_e2e = spec.e2e is not E2EProfile.NONE
+        reserved = {COUNTER_SIGNAL, CHECKSUM_SIGNAL, CRC_SIGNAL} if self.has_e2e else set()
+        self.signal_names = tuple(s.name for s in spec.message.signals if s.name not in reserved)
+        self.ranges = {
+            s.name: (
+                float(s.minimum) if s.minimum is not None else -math.inf,
+                float(s.maximum) if s.maximum is not None else math.inf,
+            )
+            for s in spec.message.signals
+            if s.name not in reserved
+        }
+
+
+class Packer:
+    """Builds frames sent by one node (one source address).
+
+    :param contract: the loaded bus contract.
+    :param node: the DBC node name whose source address goes into the IDs.
+    :raises KeyError: if ``node`` is not a DBC node.
+    """
+
+    def __init__(self, contract: Contract, node: str) -> None:
+        if node not in contract.node_address:
+            raise KeyError(f"unknown node {node!r}; known: {', '.join(contract.node_address)}")
+        self.node = node
+        self.source_address = contract.node_address[node]
+        self._tx = {
+            spec.name: _TxMessage(spec, self.source_address) for spec in contract.messages.values()
+        }
+        self._counters: dict[str, int] = {}
+        #: (message, signal) -> number of values clipped to the DBC range.
+        self.saturations: Counter[tuple[str, str]] = Counter()
+
+    def reset(self) -> None:
+        """Restart every rolling counter at 0 (as after an ECU power-up)."""
+        self._counters.clear()
+
+    def pack(self, name: str, signals: SignalValues) -> can.Message:
+        """Build message ``name`` from physical values.
+
+        Counter and checksum are filled in; values outside the DBC range are
+        clipped to it and counted in :attr:`saturations`.
+
+        :raises EncodeError: unknown message, a missing signal or a non-finite value.
+        """
+        try:
+            tx = self._tx[name]
+        except KeyError:
+            raise EncodeError(f"unknown message {name!r}") from None
+        values: dict[str, float] = {}
+        ranges = tx.ranges
+        for signal in tx.signal_names:
+            try:
+                value = signals[signal]
+            except KeyError:
+                raise EncodeError(f"{name}: missing signal {signal}") from None
+            if not math.isfinite(value):
+                raise EncodeError(f"{name}.{signal} is not finite: {value}")
+            low, high = ranges[signal]
+            if value < low:
+                value = low
+                self.saturations[(name, signal)] += 1
+            elif value > high:
+                value = high
+                self.saturations[(name, signal)] += 1
+            values[signal] = value
+        if tx.has_e2e:
+            counter = self._counters.get(name, -1) + 1
+            counter %= COUNTER_MODULO
+            self._counters[name] = counter
+            values[COUNTER_SIGNAL] = counter
+            values[
+                CRC_SIGNAL if tx.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
+            ] = 0
+        # Ranges were enforced above, so cantools' own range check is not repeated.
+        data = bytearray(tx.message.encode(values, scaling=True, padding=False, strict=False))
+        if tx.has_e2e:
+            tx.e2e.seal(tx.frame_id, data)
+        return can.Message(
+            arbitration_id=tx.frame_id,
+            is_extended_id=True,
+            data=data,
+            dlc=len(data),
+            check=False,
+        )
+
+
+class _RxMessage:
+    __slots__ = ("allowed", "e2e", "has_e2e", "length", "message", "name", "ranges")
+
+    def __init__(self, spec: MessageSpec, allowed: frozenset[int]) -> None:
+        self.name = spec.name
+        self.message = spec.message
+        self.length = spec.dlc
+        self.allowed = allowed
+        self.e2e = _E2ELayout(spec)
+        self.has_e2e = spec.e2e is not E2EProfile.NONE
+        # half a resolution step of tolerance: the decoded value of a clipped raw value
+        self.ranges = tuple(
+            (s.name, float(s.minimum) - abs(s.scale) / 2, float(s.maximum) + abs(s.scale) / 2)
+            for s in spec.message.signals
+            if s.minimum is not None and s.maximum is not None
+        )
+
+
+class Parser:
+    """Decodes the frames a node consumes and rejects everything it must not act on.
+
+    :param contract: the loaded bus contract.
+    :param consumes: names of the messages this node acts on; other known
+        messages are ignored silently (they are for other nodes).
+    :param own_nodes: DBC names this process sends as; their frames coming back
+        are rejected as :attr:`Reject.OWN_ECHO`.
+    :param allowed_senders: per consumed message, the DBC nodes allowed to send
+        it; by default the message's DBC senders.
+    :param timeouts_ms: overrides of the health timeouts per message.
+    :raises KeyError: on an unknown message or node name.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        consumes: Iterable[str],
+        own_nodes: Collection[str] = (),
+        allowed_senders: Mapping[str, Collection[str]] | None = None,
+        timeouts_ms: Mapping[str, int] | None = None,
+    ) -> None:
+        self.contract = contract
+        self.own_addresses = frozenset(contract.node_address[n] for n in own_nodes)
+        allowed_senders = allowed_senders or {}
+        self._rx: dict[str, _RxMessage] = {}
+        for name in consumes:
+            spec = contract.message(name)
+            senders = allowed_senders.get(name, spec.senders)
+            self._rx[name] = _RxMessage(spec, frozenset(contract.node_address[s] for s in senders))
+        self._last_counter: dict[tuple[str, int], int] = {}
+        self.health = MessageHealth(
+            {n: contract.message(n).cycle_ms for n in self._rx}, timeouts_ms
+        )
+        #: (message name or ``"0x<id>"``, reason) -> number of frames dropped.
+        self.rejections: Counter[tuple[str, Reject]] = Counter()
+        #: message name -> number of frames accepted.
+        self.accepted: Counter[str] = Counter()
+        #: frames of known messages that this node does not consume.
+        self.ignored = 0
+
+    @property
+    def consumes(self) -> tuple[str, ...]:
+        return tuple(self._rx)
+
+    def reset(self) -> None:
+        """Forget counters and health (e.g. when a run restarts)."""
+        self._last_counter.clear()
+        self.health.reset()
+
+    def _reject(self, key: str, reason: Reject) -> None:
+        self.rejections[(key, reason)] += 1
+
+    def parse(self, msg: can.Message, now_ms: int) -> Decoded | None:
+        """Decode ``msg`` received at ``now_ms``, or drop it and count why.
+
+        :returns: the decoded frame, or ``None`` if it was dropped or ignored.
+        """
+        if msg.is_error_frame or msg.is_remote_frame or not msg.is_extended_id or msg.is_fd:
+            self._reject(f"0x{msg.arbitration_id:X}", Reject.NOT_DATA_FRAME)
+            return None
+        arbitration_id = msg.arbitration_id
+        spec = self.contract.lookup(arbitration_id)
+        if spec is None:
+            self._reject(f"0x{arbitration_id:X}", Reject.UNKNOWN_ID)
+            return None
+        source = arbitration_id & 0xFF
+        name = spec.name
+        if source in self.own_addresses:
+            self._reject(name, Reject.OWN_ECHO)
+            return None
+        rx = self._rx.get(name)
+        if rx is None:
+            self.ignored += 1
+            return None
+        if source not in rx.allowed:
+            self._reject(name, Reject.FOREIGN_SOURCE)
+            return None
+        data = msg.data
+        if msg.dlc != rx.length or len(data) != rx.length:
+            self._reject(name, Reject.WRONG_DLC)
+            return None
+        if rx.has_e2e:
+            if not rx.e2e.intact(arbitration_id, data):
+                self._reject(name, Reject.BAD_CHECKSUM)
+                return None
+            counter = rx.e2e.read_counter(data)
+            key = (name, source)
+            previous = self._last_counter.get(key)
+            self._last_counter[key] = counter
+            if previous is not None:
+                step = counter_step(previous, counter)
+                if step == 0:
+                    self._reject(name, Reject.COUNTER_REPEATED)
+                    return None
+                if step != 1:  # frames were lost; resynchronised on this one
+                    self._reject(name, Reject.COUNTER_SKIPPED)
+                    return None
+        try:
+            signals = decode_values(rx.message, bytes(data))
+        except Exception:  # cantools raises several types on garbage
+            self._reject(name, Reject.BAD_DATA)
+            return None
+        for signal, low, high in rx.ranges:
+            value = signals[signal]
+            if not low <= value <= high:
+                self._reject(name, Reject.OUT_OF_RANGE)
+                return None
+        self.health.seen(name, now_ms)
+        self.accepted[name] += 1
+        return Decoded(name, source, signals)
+
+    def valid(self, now_ms: int, names: Iterable[str] | None = None) -> bool:
+        """True when every consumed message (or each of ``names``) is alive."""
+        return self.health.valid(now_ms, names)
+
+    @property
+    def rejected_total(self) -> int:
+        return sum(self.rejections.values())

@@ -1,0 +1,226 @@
+"""Schedule nodes: the full DESIGN.md message schedule with synthetic content.
+
+Three stand-in nodes (plant, TCU, bench) that send every message of their DBC
+identities at its cycle time, through the real packer (counters, CRCs) and
+parser (E2E checks, health), with no physics and no control. Each value sent
+depends on the tick and on everything the node accepted so far, so a frame
+delivered late, twice or out of order changes what is sent afterwards: two
+runs with the same frames per sender prove the runtime's ordering.
+
+Used by the runtime tests, by ``scripts/bench_runtime.py`` and as a demo:
+
+    python -m dbc.demo --role all --ticks 2000                 # inproc
+    python -m dbc.demo --role plant --ticks 2000 & \\
+    python -m dbc.demo --role tcu & python -m dbc.demo --role bench   # lockstep, udp
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TextIO
+
+import can
+
+from dbc import database
+from dbc.codec import Decoded
+from dbc.database import Contract, received_by
+from dbc.errors import BusLayerError
+from dbc.runtime import (
+    CanNode,
+    LockstepMaster,
+    LockstepParticipant,
+    Node,
+    RealtimeLoop,
+    RuntimeStats,
+    StopFlag,
+    default_participants,
+    run_inproc,
+)
+from dbc.transport import open_bus, resolve
+
+#: DBC identities of each demo role (the first one takes part in lockstep).
+ROLES: dict[str, tuple[str, ...]] = {
+    "plant": ("PLANT", "ENG", "MG1", "CLU", "EMT", "LMC", "BMS"),
+    "tcu": ("TCU",),
+    "bench": ("BENCH",),
+}
+_MIX_MODULO = 2**31 - 1
+
+
+class ScheduleNode(CanNode):
+    """Sends its identities' messages at their cycle times with synthetic values.
+
+    :param role: ``plant``, ``tcu`` or ``bench``.
+    :param ticks: the plant (master) finishes after this many ticks.
+    :param tx_log: if given, every sent frame is written as ``tick id data``.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        role: str,
+        ticks: int | None = None,
+        tx_log: TextIO | None = None,
+    ) -> None:
+        identities = ROLES[role]
+        consumes = sorted({m for i in identities for m in received_by(contract, i)})
+        super().__init__(contract, identities, consumes)
+        self.role = role
+        self.ticks = ticks
+        self.mix = 0
+        self.tx_log = tx_log
+        self._last_tick = -1
+        self._signals = {
+            name: [
+                (s.name, float(s.minimum or 0.0), float(s.maximum or 0.0), abs(s.scale))
+                for s in contract.message(name).message.signals
+                if s.name not in ("Counter", "CRC", "Checksum")
+            ]
+            for name in self.schedule.names
+        }
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        # commutative: the order of frames within one delivery batch does not matter
+        self.mix = (
+            self.mix + sum(round(v * 1000) for v in frame.signals.values()) + now_ms
+        ) % _MIX_MODULO
+
+    def _values(self, name: str, tick: int) -> Mapping[str, float]:
+        values = {}
+        for i, (signal, low, high, scale) in enumerate(self._signals[name]):
+            frac = ((tick * 7919 + self.mix + i * 104729) % 1000) / 1000.0
+            raw_steps = round((high - low) * frac / scale) if scale else 0
+            values[signal] = low + raw_steps * scale
+        return values
+
+    def step(self, tick: int) -> list[can.Message]:
+        self._last_tick = tick
+        out = [self.pack(name, self._values(name, tick)) for name in self.schedule.due(tick)]
+        if self.tx_log is not None:
+            for msg in out:
+                self.tx_log.write(f"{tick} {msg.arbitration_id:08X} {msg.data.hex()}\n")
+        return out
+
+    @property
+    def finished(self) -> bool:
+        return self.ticks is not None and self._last_tick + 1 >= self.ticks
+
+
+def run_role(
+    role: str,
+    ticks: int,
+    interface: str | None,
+    channel: str | None,
+    port: int | None,
+    clock: str,
+    tx_log: TextIO | None,
+    participants: Sequence[str] | None = None,
+    timeout_s: float = 2.0,
+) -> list[RuntimeStats]:
+    """Run one demo role (or ``all`` in process) and return the stats."""
+    contract = database.load()
+    stop = StopFlag().install()
+    try:
+        if role == "all":
+            nodes: list[Node] = [ScheduleNode(contract, r, ticks, tx_log) for r in ROLES]
+            periods = default_participants(contract)
+            stats = run_inproc(
+                contract,
+                nodes[0],
+                [(n, periods[n.identities[0]]) for n in nodes[1:]],
+                max_ticks=ticks,
+                stop=stop,
+            )
+            return list(stats.values())
+        options = {"port": port} if port is not None else {}
+        config = resolve(interface, channel, options)
+        node = ScheduleNode(contract, role, ticks, tx_log)
+        bus = open_bus(config)
+        try:
+            if clock == "realtime":
+                period = contract.period_ms(node.identities)
+                return [RealtimeLoop(bus, node, contract, period, stop=stop).run(max_ticks=ticks)]
+            chosen = default_participants(contract)
+            if participants is not None:
+                chosen = {p: chosen[p] for p in participants}
+            if role == "plant":
+                master = LockstepMaster(contract, bus, node, chosen, timeout_s=timeout_s, stop=stop)
+                return [master.run(max_ticks=ticks)]
+            period = chosen.get(node.identities[0], contract.period_ms(node.identities))
+            return [
+                LockstepParticipant(
+                    contract, bus, node, period, timeout_s=timeout_s, stop=stop
+                ).run()
+            ]
+        finally:
+            bus.shutdown()
+    finally:
+        stop.restore()
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m dbc.demo",
+        description="Run the DBC message schedule between stand-in nodes (runtime demo).",
+    )
+    parser.add_argument(
+        "--role",
+        choices=[*ROLES, "all"],
+        default="all",
+        help="node to run; 'all' runs the three in process (inproc clock)",
+    )
+    parser.add_argument("--ticks", type=int, default=2000, help="ticks (ms) to run (default 2000)")
+    parser.add_argument("--interface", help="python-can interface (default udp_multicast)")
+    parser.add_argument("--channel", help="channel (default: the interface's)")
+    parser.add_argument("--port", type=int, help="udp_multicast port")
+    parser.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    parser.add_argument(
+        "--participants",
+        help="comma-separated lockstep participants the plant waits for (default: TCU,BENCH)",
+    )
+    parser.add_argument("--timeout", type=float, default=2.0, help="lockstep timeout, s")
+    parser.add_argument("--tx-log", type=Path, help="write every sent frame to this file")
+    args = parser.parse_args(argv)
+    if args.ticks <= 0:
+        parser.error("--ticks must be positive")
+    log = args.tx_log.open("w") if args.tx_log else None
+    try:
+        stats = run_role(
+            args.role,
+            args.ticks,
+            args.interface,
+            args.channel,
+            args.port,
+            args.clock,
+            log,
+            args.participants.split(",") if args.participants else None,
+            args.timeout,
+        )
+    except BusLayerError as exc:
+        print(f"{args.role}: {exc}", file=sys.stderr)
+        return 2
+    finally:
+        if log is not None:
+            log.close()
+    for s in stats:
+        late = s.lateness_summary()
+        extra = (
+            (
+                f" lateness median {late['median_ms']:.3f} ms p99 {late['p99_ms']:.3f} ms"
+                f" misses {s.deadline_misses}"
+            )
+            if late
+            else ""
+        )
+        print(
+            f"{s.node}: {s.clock} {s.ticks} ticks in {s.wall_s:.2f} s (rtf {s.rtf:.2f}), "
+            f"sent {s.frames_sent}, received {s.frames_received}{extra}"
+        )
+    return 1 if any(s.interrupted for s in stats) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,713 @@
+"""Node runtime: one node code under three clocks (DESIGN.md section 4).
+
+A node (:class:`Node`) is written once: it is handed every frame it hears
+(:meth:`Node.receive`, with the time in ms) and, on each of its ticks, returns
+the frames to send (:meth:`Node.step`). It never touches a bus or a clock.
+The drivers here decide when those calls happen:
+
+``inproc`` (:func:`run_inproc`)
+    All nodes in one process, single-threaded, frames handed from node to node
+    directly (same bytes, same codec). Order per tick ``k``: the master steps
+    (integrates to ``t_k`` and emits what is due at ``k``), then SIM_SYNC(k);
+    each participant whose period divides ``k`` steps and sends SIM_ACK(k);
+    participants' frames are delivered after every participant has stepped.
+
+``lockstep`` (:class:`LockstepMaster`, :class:`LockstepParticipant`)
+    The same order across processes, enforced with SIM_SYNC/SIM_ACK frames on
+    the bus. The master (the plant) waits for SIM_ACK(k) from every participant
+    whose period divides ``k`` before going on; a participant acts on
+    SIM_SYNC(k) having handled everything received before it. A missing ACK
+    within the lockstep timeout raises :class:`~dbc.errors.LockstepError`
+    naming the silent node. Participants join by sending SIM_ACK (Join) until
+    the first SIM_SYNC.
+
+``realtime`` (:class:`RealtimeLoop`)
+    No SIM frames: each node runs its schedule on the wall clock (sleep, then
+    spin for the last fraction of a millisecond), reads the bus between ticks,
+    and counts late ticks, overruns and deadline misses.
+
+Because a participant's step at ``k`` sees exactly the frames sent before
+SIM_SYNC(k) under every driver, a run's frames are the same under all three
+(per sender; the interleaving of two participants within one tick is not
+defined, as on a real bus).
+
+Time seen by a node: in lockstep and inproc, ``now_ms`` passed to
+:meth:`Node.receive` is the tick of the last SIM_SYNC (the master's frames
+for tick ``k`` arrive while the participant is still at ``k - 1``).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+import signal
+import statistics
+import time
+from abc import ABC, abstractmethod
+from array import array
+from collections.abc import Callable, Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from types import FrameType
+
+import can
+
+from dbc.codec import Decoded, Packer, Parser, decode_values
+from dbc.database import SIM_MESSAGES, Contract, MessageSpec
+from dbc.errors import LockstepError
+
+TICK_S = 0.001  # s, the base tick of every schedule
+LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (DESIGN.md 4)
+JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up included)
+JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
+MASTER_NODE = "PLANT"  # DBC node that sends SIM_SYNC
+
+
+class SimState(enum.IntEnum):
+    """SIM_SYNC ``SimState``: what the participants do after this tick."""
+
+    RUN = 0
+    END = 1  # last tick: step it, acknowledge, exit cleanly
+    ABORT = 2  # the master failed: exit with an error
+
+
+class AckKind(enum.IntEnum):
+    """SIM_ACK ``SimAckKind``."""
+
+    TICK_DONE = 0
+    JOIN = 1
+
+
+class Schedule:
+    """Which of a node's messages are due on a tick (``tick % cycle == 0``).
+
+    :param specs: the periodic messages the node sends.
+    """
+
+    def __init__(self, specs: Iterable[MessageSpec]) -> None:
+        self._specs = tuple(s for s in specs if s.cycle_ms > 0)
+        self._cycles = sorted({s.cycle_ms for s in self._specs})
+        self._horizon = math.lcm(*self._cycles) if self._cycles else 1
+        self._table: list[tuple[str, ...]] | None = None
+        if self._horizon <= 10_000:
+            self._table = [self._compute(k) for k in range(self._horizon)]
+
+    def _compute(self, tick: int) -> tuple[str, ...]:
+        return tuple(s.name for s in self._specs if tick % s.cycle_ms == 0)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self._specs)
+
+    def due(self, tick: int) -> tuple[str, ...]:
+        """Names of the messages due at ``tick``, in DBC order."""
+        if self._table is not None:
+            return self._table[tick % self._horizon]
+        return self._compute(tick)
+
+
+class Node(ABC):
+    """A bus node as the runtime sees it.
+
+    :attr identities: DBC node names this process sends as; the first one is
+        the name it takes part in lockstep under.
+    """
+
+    identities: tuple[str, ...]
+
+    @abstractmethod
+    def receive(self, msg: can.Message, now_ms: int) -> None:
+        """Handle one frame heard on the bus (never one this process sent)."""
+
+    @abstractmethod
+    def step(self, tick: int) -> list[can.Message]:
+        """Run tick ``tick`` (ms) and return the frames to send, in order."""
+
+    @property
+    def finished(self) -> bool:
+        """True once the node wants the run to end (the master's decides)."""
+        return False
+
+    def close(self) -> None:  # noqa: B027 - optional hook, does nothing by default
+        """Release what the node holds (logs, files) at the end of a run."""
+
+
+class CanNode(Node):
+    """Base of the project's nodes: a parser, one packer per identity, a schedule.
+
+    Subclasses implement :meth:`on_message` (a decoded, accepted frame) and
+    :meth:`step`.
+
+    :param contract: the bus contract.
+    :param identities: DBC node names this process sends as.
+    :param consumes: messages acted on (others are ignored, own echoes rejected).
+    :param allowed_senders: per consumed message, the nodes allowed to send it.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        identities: Sequence[str],
+        consumes: Iterable[str],
+        allowed_senders: Mapping[str, Collection[str]] | None = None,
+    ) -> None:
+        self.contract = contract
+        self.identities = tuple(identities)
+        self.parser = Parser(
+            contract, consumes, own_nodes=self.identities, allowed_senders=allowed_senders
+        )
+        self.packers = {name: Packer(contract, name) for name in self.identities}
+        sent = [
+            s
+            for name in self.identities
+            for s in contract.sent_by(name)
+            if s.name not in SIM_MESSAGES
+        ]
+        # a message sent by two identities of this process is scheduled once,
+        # by the first identity that lists it
+        unique: dict[str, MessageSpec] = {}
+        for spec in sent:
+            unique.setdefault(spec.name, spec)
+        self.schedule = Schedule(unique.values())
+        self._sender_of = {
+            name: next(i for i in self.identities if i in spec.senders)
+            for name, spec in unique.items()
+        }
+
+    def receive(self, msg: can.Message, now_ms: int) -> None:
+        decoded = self.parser.parse(msg, now_ms)
+        if decoded is not None:
+            self.on_message(decoded, now_ms)
+
+    @abstractmethod
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        """Act on an accepted frame."""
+
+    def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
+        """Pack ``name`` as the identity of this process that sends it."""
+        return self.packers[self._sender_of[name]].pack(name, signals)
+
+
+@dataclass
+class RuntimeStats:
+    """What a driver measured about one node's run."""
+
+    node: str
+    clock: str
+    ticks: int = 0
+    frames_sent: int = 0
+    frames_received: int = 0
+    #: datagrams or frames the transport could not turn into a CAN frame
+    transport_errors: int = 0
+    wall_s: float = 0.0
+    cpu_s: float = 0.0
+    #: realtime only: lateness of each tick start, in s
+    lateness_s: array = field(default_factory=lambda: array("d"))
+    overruns: int = 0  # realtime: a tick started after the next one was due
+    deadline_misses: int = 0  # realtime: a tick late by more than the budget
+    interrupted: bool = False
+    end_state: str = "finished"
+
+    @property
+    def rtf(self) -> float:
+        """Real-time factor: simulated time over wall time."""
+        return self.ticks * TICK_S / self.wall_s if self.wall_s > 0 else math.inf
+
+    def lateness_summary(self) -> dict[str, float]:
+        """Median, p99 and max lateness in ms (realtime runs)."""
+        if not self.lateness_s:
+            return {}
+        ordered = sorted(self.lateness_s)
+        p99 = ordered[min(len(ordered) - 1, math.ceil(0.99 * len(ordered)) - 1)]
+        return {
+            "median_ms": statistics.median(ordered) * 1e3,
+            "p99_ms": p99 * 1e3,
+            "max_ms": ordered[-1] * 1e3,
+        }
+
+
+class StopFlag:
+    """Set by SIGINT/SIGTERM (or by hand); the drivers end the run cleanly when set."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._previous: dict[int, object] = {}
+
+    def __bool__(self) -> bool:
+        return self.signum is not None
+
+    def set(self, signum: int = signal.SIGTERM) -> None:
+        self.signum = signum
+
+    def _handler(self, signum: int, frame: FrameType | None) -> None:
+        del frame
+        self.signum = signum
+
+    def install(self) -> StopFlag:
+        """Catch SIGINT and SIGTERM until :meth:`restore`."""
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            self._previous[signum] = signal.signal(signum, self._handler)
+        return self
+
+    def restore(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)  # type: ignore[arg-type]
+        self._previous.clear()
+
+
+class _SimFrames:
+    """Packs and reads the SIM_SYNC / SIM_ACK frames of the lockstep protocol."""
+
+    def __init__(self, contract: Contract, identity: str) -> None:
+        self.contract = contract
+        self.identity = identity
+        self.address = contract.node_address[identity]
+        self.packer = Packer(contract, identity)
+        self.sync_spec = contract.message("SIM_SYNC")
+        self.ack_spec = contract.message("SIM_ACK")
+        self.sync_key = self.sync_spec.key
+        self.ack_key = self.ack_spec.key
+
+    def sync(self, tick: int, state: SimState) -> can.Message:
+        return self.packer.pack("SIM_SYNC", {"SimTick": tick, "SimState": int(state)})
+
+    def ack(self, tick: int, kind: AckKind) -> can.Message:
+        return self.packer.pack(
+            "SIM_ACK", {"SimTick": tick, "SimNode": self.address, "SimAckKind": int(kind)}
+        )
+
+    def kind_of(self, msg: can.Message) -> str | None:
+        """``"sync"``, ``"ack"`` or ``None`` for a vehicle frame."""
+        spec = self.contract.lookup(msg.arbitration_id)
+        if spec is self.sync_spec:
+            return "sync"
+        if spec is self.ack_spec:
+            return "ack"
+        return None
+
+    def read_sync(self, msg: can.Message) -> tuple[int, SimState]:
+        values = decode_values(self.sync_spec.message, bytes(msg.data))
+        return int(values["SimTick"]), SimState(int(values["SimState"]))
+
+    def read_ack(self, msg: can.Message) -> tuple[str, int, AckKind]:
+        values = decode_values(self.ack_spec.message, bytes(msg.data))
+        source = msg.arbitration_id & 0xFF
+        node = self.contract.node_by_address.get(source, f"0x{source:02X}")
+        return node, int(values["SimTick"]), AckKind(int(values["SimAckKind"]))
+
+
+def default_participants(contract: Contract) -> dict[str, int]:
+    """Lockstep participants from the DBC: every sender of SIM_ACK, with its
+    period (the gcd of its vehicle messages' cycle times)."""
+    return {name: contract.period_ms([name]) for name in contract.message("SIM_ACK").senders}
+
+
+def _recv(bus: can.BusABC, timeout: float, stats: RuntimeStats) -> can.Message | None:
+    """``bus.recv`` that counts and survives undecodable datagrams."""
+    while True:
+        try:
+            return bus.recv(timeout=timeout)
+        except (can.CanOperationError, ValueError, TypeError, KeyError) as exc:
+            del exc
+            stats.transport_errors += 1
+            timeout = 0.0
+
+
+def _own_addresses(contract: Contract, node: Node) -> frozenset[int]:
+    return frozenset(contract.node_address[n] for n in node.identities)
+
+
+# --------------------------------------------------------------------------- inproc
+
+
+def run_inproc(
+    contract: Contract,
+    master: Node,
+    participants: Sequence[tuple[Node, int]],
+    max_ticks: int | None = None,
+    stop: StopFlag | None = None,
+) -> dict[str, RuntimeStats]:
+    """Run master and participants in this process, in lockstep order, no threads.
+
+    :param participants: ``(node, period_ms)`` pairs, in the order they step.
+    :param max_ticks: stop after this many ticks even if the master goes on.
+    :returns: stats per node identity.
+    """
+    master_sim = _SimFrames(contract, master.identities[0])
+    sims = [
+        (_SimFrames(contract, node.identities[0]), node, period) for node, period in participants
+    ]
+    stats = {
+        n.identities[0]: RuntimeStats(n.identities[0], "inproc")
+        for n in [master, *[p for p, _ in participants]]
+    }
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    tick = 0
+    state = SimState.RUN
+    try:
+        while True:
+            out = master.step(tick)
+            if master.finished or (max_ticks is not None and tick + 1 >= max_ticks):
+                state = SimState.END
+            if stop:
+                state = SimState.END
+                stats[master.identities[0]].interrupted = True
+            out.append(master_sim.sync(tick, state))
+            stats[master.identities[0]].frames_sent += len(out)
+            for _, node, _ in sims:
+                for msg in out:
+                    node.receive(msg, tick - 1)
+            produced: list[tuple[Node, list[can.Message]]] = []
+            for sim, node, period in sims:
+                if tick % period:
+                    continue
+                frames = node.step(tick)
+                frames.append(sim.ack(tick, AckKind.TICK_DONE))
+                stats[node.identities[0]].frames_sent += len(frames)
+                stats[node.identities[0]].ticks += 1
+                produced.append((node, frames))
+            for sender, frames in produced:
+                for msg in frames:
+                    master.receive(msg, tick)
+                    for _, node, _ in sims:
+                        if node is not sender:
+                            node.receive(msg, tick)
+            stats[master.identities[0]].ticks += 1
+            tick += 1
+            if state is not SimState.RUN:
+                break
+    finally:
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        for s in stats.values():
+            s.wall_s, s.cpu_s = wall, cpu
+    return stats
+
+
+# ------------------------------------------------------------------------- lockstep
+
+
+class LockstepMaster:
+    """Drives the lockstep protocol from the time master (the plant).
+
+    :param bus: an open bus.
+    :param node: the master node; its first identity must send SIM_SYNC.
+    :param participants: DBC node name -> period in ms of every participant.
+    :param timeout_s: wall time to wait for an awaited SIM_ACK.
+    :param join_timeout_s: wall time for every participant to join.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        bus: can.BusABC,
+        node: Node,
+        participants: Mapping[str, int],
+        timeout_s: float = LOCKSTEP_TIMEOUT_S,
+        join_timeout_s: float = JOIN_TIMEOUT_S,
+        stop: StopFlag | None = None,
+        on_tick: Callable[[int], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.node = node
+        self.participants = dict(participants)
+        self.timeout_s = timeout_s
+        self.join_timeout_s = join_timeout_s
+        self.stop = stop or StopFlag()
+        self.on_tick = on_tick
+        self.sim = _SimFrames(contract, node.identities[0])
+        self.own = _own_addresses(contract, node)
+        self.stats = RuntimeStats(node.identities[0], "lockstep")
+
+    def _handle(self, msg: can.Message, now_ms: int) -> tuple[str, int, AckKind] | None:
+        if msg.arbitration_id & 0xFF in self.own:
+            return None
+        self.stats.frames_received += 1
+        kind = self.sim.kind_of(msg)
+        self.node.receive(msg, now_ms)
+        if kind == "ack":
+            return self.sim.read_ack(msg)
+        return None
+
+    def _join(self) -> None:
+        waiting = set(self.participants)
+        deadline = time.monotonic() + self.join_timeout_s
+        while waiting:
+            if self.stop:
+                raise LockstepError("interrupted while waiting for participants to join")
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                names = tuple(sorted(waiting))
+                raise LockstepError(
+                    f"lockstep: {', '.join(names)} did not join within {self.join_timeout_s:g} s",
+                    names,
+                )
+            msg = _recv(self.bus, min(remaining, 0.2), self.stats)
+            if msg is None:
+                continue
+            ack = self._handle(msg, -1)
+            if ack is not None and ack[2] is AckKind.JOIN:
+                waiting.discard(ack[0])
+
+    def _send(self, msg: can.Message) -> None:
+        self.bus.send(msg)
+        self.stats.frames_sent += 1
+
+    def run(self, max_ticks: int | None = None) -> RuntimeStats:
+        """Run until the node finishes, ``max_ticks`` or a stop signal.
+
+        :raises LockstepError: a participant did not join or went silent (the
+            participants are told to abort first).
+        """
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        tick = 0
+        try:
+            self._join()
+            while True:
+                for msg in self.node.step(tick):
+                    self._send(msg)
+                state = SimState.RUN
+                if self.node.finished or (max_ticks is not None and tick + 1 >= max_ticks):
+                    state = SimState.END
+                if self.stop:
+                    state = SimState.END
+                    self.stats.interrupted = True
+                self._send(self.sim.sync(tick, state))
+                self._await_acks(tick)
+                self.stats.ticks += 1
+                if self.on_tick is not None:
+                    self.on_tick(tick)
+                tick += 1
+                if state is not SimState.RUN:
+                    break
+        except LockstepError:
+            self.stats.end_state = "error"
+            self._abort(tick)
+            raise
+        except BaseException:
+            self.stats.end_state = "error"
+            self._abort(tick)
+            raise
+        finally:
+            self.stats.wall_s = time.perf_counter() - wall0
+            self.stats.cpu_s = time.process_time() - cpu0
+        return self.stats
+
+    def _abort(self, tick: int) -> None:
+        try:
+            self.bus.send(self.sim.sync(tick, SimState.ABORT))
+        except can.CanError:
+            pass
+
+    def _await_acks(self, tick: int) -> None:
+        waiting = {n for n, period in self.participants.items() if tick % period == 0}
+        deadline = time.monotonic() + self.timeout_s
+        while waiting:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                names = tuple(sorted(waiting))
+                raise LockstepError(
+                    f"lockstep: no SIM_ACK({tick}) from {', '.join(names)} within "
+                    f"{self.timeout_s:g} s: node silent or dead",
+                    names,
+                )
+            msg = _recv(self.bus, remaining, self.stats)
+            if msg is None:
+                continue
+            ack = self._handle(msg, tick)
+            if ack is not None and ack[2] is AckKind.TICK_DONE and ack[1] == tick:
+                waiting.discard(ack[0])
+
+
+class LockstepParticipant:
+    """Takes part in lockstep: steps on SIM_SYNC(k) when its period divides ``k``.
+
+    :param node: the participant; its first identity must send SIM_ACK.
+    :param period_ms: participation period (ticks between steps).
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        bus: can.BusABC,
+        node: Node,
+        period_ms: int,
+        timeout_s: float = LOCKSTEP_TIMEOUT_S,
+        join_timeout_s: float = JOIN_TIMEOUT_S,
+        stop: StopFlag | None = None,
+        on_tick: Callable[[int], None] | None = None,
+    ) -> None:
+        self.bus = bus
+        self.node = node
+        self.period_ms = period_ms
+        self.timeout_s = timeout_s
+        self.join_timeout_s = join_timeout_s
+        self.stop = stop or StopFlag()
+        self.on_tick = on_tick
+        self.sim = _SimFrames(contract, node.identities[0])
+        self.own = _own_addresses(contract, node)
+        self.master_name = MASTER_NODE
+        self.stats = RuntimeStats(node.identities[0], "lockstep")
+
+    def run(self) -> RuntimeStats:
+        """Join, then follow SIM_SYNC until END.
+
+        :raises LockstepError: the master went silent or aborted.
+        """
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        last_tick = -1
+        joined = False
+        next_join = 0.0
+        join_deadline = time.monotonic() + self.join_timeout_s
+        silent_since = time.monotonic()
+        try:
+            while True:
+                now = time.monotonic()
+                if self.stop:
+                    self.stats.interrupted = True
+                    self.stats.end_state = "interrupted"
+                    return self.stats
+                if not joined:
+                    if now >= join_deadline:
+                        raise LockstepError(
+                            f"lockstep: no SIM_SYNC from {self.master_name} within "
+                            f"{self.join_timeout_s:g} s of joining",
+                            (self.master_name,),
+                        )
+                    if now >= next_join:
+                        self.bus.send(self.sim.ack(0, AckKind.JOIN))
+                        self.stats.frames_sent += 1
+                        next_join = now + JOIN_RESEND_S
+                    timeout = max(0.0, min(next_join, join_deadline) - now)
+                else:
+                    timeout = max(0.0, silent_since + self.timeout_s - now)
+                    if timeout <= 0.0:
+                        raise LockstepError(
+                            f"lockstep: no SIM_SYNC from {self.master_name} for "
+                            f"{self.timeout_s:g} s after tick {last_tick}: master silent or dead",
+                            (self.master_name,),
+                        )
+                msg = _recv(self.bus, timeout, self.stats)
+                if msg is None:
+                    continue
+                if msg.arbitration_id & 0xFF in self.own:
+                    continue
+                self.stats.frames_received += 1
+                if self.sim.kind_of(msg) != "sync":
+                    self.node.receive(msg, last_tick)
+                    continue
+                tick, state = self.sim.read_sync(msg)
+                self.node.receive(msg, last_tick)
+                joined = True
+                silent_since = time.monotonic()
+                if state is SimState.ABORT:
+                    self.stats.end_state = "aborted"
+                    raise LockstepError(
+                        f"lockstep: {self.master_name} aborted the run at tick {tick}",
+                        (self.master_name,),
+                    )
+                last_tick = tick
+                if tick % self.period_ms == 0:
+                    for out in self.node.step(tick):
+                        self.bus.send(out)
+                        self.stats.frames_sent += 1
+                    self.bus.send(self.sim.ack(tick, AckKind.TICK_DONE))
+                    self.stats.frames_sent += 1
+                    self.stats.ticks += 1
+                    if self.on_tick is not None:
+                        self.on_tick(tick)
+                if state is SimState.END:
+                    return self.stats
+        except LockstepError:
+            if self.stats.end_state == "finished":
+                self.stats.end_state = "error"
+            raise
+        finally:
+            self.stats.wall_s = time.perf_counter() - wall0
+            self.stats.cpu_s = time.process_time() - cpu0
+
+
+# ------------------------------------------------------------------------- realtime
+
+
+class RealtimeLoop:
+    """Runs a node on the wall clock (HIL): 1 ms ticks, sleep then spin.
+
+    :param period_ms: the node steps on ticks divisible by this; it reads the
+        bus every tick.
+    :param spin_s: the last part of each wait is spent spinning, not sleeping
+        (``time.sleep`` overshoots by up to a scheduler quantum).
+    :param deadline_budget_s: a tick starting later than this counts as a
+        deadline miss.
+    """
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        node: Node,
+        contract: Contract,
+        period_ms: int = 1,
+        spin_s: float = 0.0002,
+        deadline_budget_s: float = 0.0005,
+        stop: StopFlag | None = None,
+        on_tick: Callable[[int], None] | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.bus = bus
+        self.node = node
+        self.period_ms = period_ms
+        self.spin_s = spin_s
+        self.deadline_budget_s = deadline_budget_s
+        self.stop = stop or StopFlag()
+        self.on_tick = on_tick
+        self.clock = clock
+        self.sleep = sleep
+        self.own = _own_addresses(contract, node)
+        self.stats = RuntimeStats(node.identities[0], "realtime")
+
+    def _drain(self, now_ms: int) -> None:
+        while True:
+            msg = _recv(self.bus, 0.0, self.stats)
+            if msg is None:
+                return
+            if msg.arbitration_id & 0xFF in self.own:
+                continue
+            self.stats.frames_received += 1
+            self.node.receive(msg, now_ms)
+
+    def run(self, max_ticks: int | None = None) -> RuntimeStats:
+        """Run until the node finishes, ``max_ticks`` or a stop signal."""
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        start = self.clock()
+        tick = 0
+        try:
+            while not self.stop and (max_ticks is None or tick < max_ticks):
+                due = start + tick * TICK_S
+                remaining = due - self.clock()
+                if remaining > self.spin_s:
+                    self.sleep(remaining - self.spin_s)
+                while self.clock() < due:
+                    pass
+                late = self.clock() - due
+                self.stats.lateness_s.append(late)
+                if late > TICK_S:
+                    self.stats.overruns += 1
+                if late > self.deadline_budget_s:
+                    self.stats.deadline_misses += 1
+                self._drain(tick)
+                if tick % self.period_ms == 0:
+                    for msg in self.node.step(tick):
+                        self.bus.send(msg)
+                        self.stats.frames_sent += 1
+                    if self.on_tick is not None:
+                        self.on_tick(tick)
+                self.stats.ticks += 1
+                tick += 1
+                if self.node.finished:
+                    break
+            if self.stop:
+                self.stats.interrupted = True
+                self.stats.end_state = "interrupted"
+        finally:
+            self.stats.wall_s = time.perf_counter() - wall0
+            self.stats.cpu_s = time.process_time() - cpu0
+        return self.stats
