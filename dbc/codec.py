@@ -51,6 +51,56 @@ def decode_values(message: Message, data: bytes) -> dict[str, float]:
     return cast(dict[str, float], message.decode(data, decode_choices=False, scaling=True))
 
 
+class _BitLayout:
+    """Packs and unpacks an all-little-endian message with shifts and masks.
+
+    cantools' ``Message.encode``/``decode`` cost about 10 us and 6 us a frame
+    here, most of it generic dispatch; the nodes pack and parse thousands of
+    frames per simulated second, so the bit placement of the (all Intel,
+    non-multiplexed, integer) J1939 messages is done here, while the value
+    conversion stays cantools' own (``signal.conversion``). Tests check the
+    bytes against cantools for every message.
+    """
+
+    __slots__ = ("fields", "length")
+
+    def __init__(self, message: Message) -> None:
+        self.length = message.length
+        self.fields = tuple(
+            (
+                s.name,
+                s.start,
+                (1 << s.length) - 1,
+                (1 << (s.length - 1)) if s.is_signed else 0,
+                s.conversion,
+            )
+            for s in message.signals
+        )
+
+    @staticmethod
+    def supports(message: Message) -> bool:
+        return not message.is_multiplexed() and all(
+            s.byte_order == "little_endian" and not s.is_float and not s.is_multiplexer
+            for s in message.signals
+        )
+
+    def encode(self, values: Mapping[str, float]) -> bytearray:
+        acc = 0
+        for name, start, mask, _, conversion in self.fields:
+            acc |= (int(conversion.numeric_scaled_to_raw(values[name])) & mask) << start
+        return bytearray(acc.to_bytes(self.length, "little"))
+
+    def decode(self, data: bytes | bytearray) -> dict[str, float]:
+        acc = int.from_bytes(data, "little")
+        out: dict[str, float] = {}
+        for name, start, mask, sign_bit, conversion in self.fields:
+            raw = (acc >> start) & mask
+            if sign_bit and raw & sign_bit:
+                raw -= mask + 1
+            out[name] = cast(float, conversion.raw_to_scaled(raw, False))
+        return out
+
+
 class Reject(enum.Enum):
     """Why a received frame was dropped."""
 
@@ -128,11 +178,12 @@ class _E2ELayout:
 class _TxMessage:
     """Pre-computed packing data of one message for one sender."""
 
-    __slots__ = ("e2e", "frame_id", "has_e2e", "message", "name", "ranges", "signal_names")
+    __slots__ = ("bits", "e2e", "frame_id", "has_e2e", "message", "name", "ranges", "signal_names")
 
     def __init__(self, spec: MessageSpec, source_address: int) -> None:
         self.name = spec.name
         self.message = spec.message
+        self.bits = _BitLayout(spec.message) if _BitLayout.supports(spec.message) else None
         self.frame_id = spec.frame_id(source_address)
         self.e2e = _E2ELayout(spec)
         self.has_e2e = spec.e2e is not E2EProfile.NONE
@@ -210,7 +261,10 @@ class Packer:
                 CRC_SIGNAL if tx.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
             ] = 0
         # Ranges were enforced above, so cantools' own range check is not repeated.
-        data = bytearray(tx.message.encode(values, scaling=True, padding=False, strict=False))
+        if tx.bits is not None:
+            data = tx.bits.encode(values)
+        else:
+            data = bytearray(tx.message.encode(values, scaling=True, padding=False, strict=False))
         if tx.has_e2e:
             tx.e2e.seal(tx.frame_id, data)
         return can.Message(
@@ -223,11 +277,12 @@ class Packer:
 
 
 class _RxMessage:
-    __slots__ = ("allowed", "e2e", "has_e2e", "length", "message", "name", "ranges")
+    __slots__ = ("allowed", "bits", "e2e", "has_e2e", "length", "message", "name", "ranges")
 
     def __init__(self, spec: MessageSpec, allowed: frozenset[int]) -> None:
         self.name = spec.name
         self.message = spec.message
+        self.bits = _BitLayout(spec.message) if _BitLayout.supports(spec.message) else None
         self.length = spec.dlc
         self.allowed = allowed
         self.e2e = _E2ELayout(spec)
@@ -238,6 +293,12 @@ class _RxMessage:
             for s in spec.message.signals
             if s.minimum is not None and s.maximum is not None
         )
+
+
+_IGNORED = "ignored"  # a known message this node does not consume
+_UNKNOWN: tuple[str, None, Reject] = ("", None, Reject.UNKNOWN_ID)
+_Route = tuple[str, "_RxMessage | None", "Reject | str | None"]
+_MAX_ROUTES = 4096
 
 
 class Parser:
@@ -271,6 +332,7 @@ class Parser:
             senders = allowed_senders.get(name, spec.senders)
             self._rx[name] = _RxMessage(spec, frozenset(contract.node_address[s] for s in senders))
         self._last_counter: dict[tuple[str, int], int] = {}
+        self._routes: dict[int, _Route] = {}
         self.health = MessageHealth(
             {n: contract.message(n).cycle_ms for n in self._rx}, timeouts_ms
         )
@@ -293,6 +355,27 @@ class Parser:
     def _reject(self, key: str, reason: Reject) -> None:
         self.rejections[(key, reason)] += 1
 
+    def _route(self, arbitration_id: int) -> _Route:
+        """Classify an ID once (the verdict depends on the ID alone) and cache it."""
+        spec = self.contract.lookup(arbitration_id)
+        route: _Route
+        if spec is None:
+            route = _UNKNOWN
+        else:
+            source = arbitration_id & 0xFF
+            rx = self._rx.get(spec.name)
+            if source in self.own_addresses:
+                route = (spec.name, rx, Reject.OWN_ECHO)
+            elif rx is None:
+                route = (spec.name, None, _IGNORED)
+            elif source not in rx.allowed:
+                route = (spec.name, rx, Reject.FOREIGN_SOURCE)
+            else:
+                route = (spec.name, rx, None)
+        if len(self._routes) < _MAX_ROUTES:  # bounded: garbage IDs cannot grow it forever
+            self._routes[arbitration_id] = route
+        return route
+
     def parse(self, msg: can.Message, now_ms: int) -> Decoded | None:
         """Decode ``msg`` received at ``now_ms``, or drop it and count why.
 
@@ -302,22 +385,21 @@ class Parser:
             self._reject(f"0x{msg.arbitration_id:X}", Reject.NOT_DATA_FRAME)
             return None
         arbitration_id = msg.arbitration_id
-        spec = self.contract.lookup(arbitration_id)
-        if spec is None:
+        route = self._routes.get(arbitration_id)
+        if route is None:
+            route = self._route(arbitration_id)
+        if route is _UNKNOWN:
             self._reject(f"0x{arbitration_id:X}", Reject.UNKNOWN_ID)
             return None
+        name, rx, verdict = route
+        if verdict is not None:
+            if verdict is _IGNORED:
+                self.ignored += 1
+            else:
+                self._reject(name, verdict)
+            return None
+        assert rx is not None
         source = arbitration_id & 0xFF
-        name = spec.name
-        if source in self.own_addresses:
-            self._reject(name, Reject.OWN_ECHO)
-            return None
-        rx = self._rx.get(name)
-        if rx is None:
-            self.ignored += 1
-            return None
-        if source not in rx.allowed:
-            self._reject(name, Reject.FOREIGN_SOURCE)
-            return None
         data = msg.data
         if msg.dlc != rx.length or len(data) != rx.length:
             self._reject(name, Reject.WRONG_DLC)
@@ -339,7 +421,10 @@ class Parser:
                     self._reject(name, Reject.COUNTER_SKIPPED)
                     return None
         try:
-            signals = decode_values(rx.message, bytes(data))
+            if rx.bits is not None:
+                signals = rx.bits.decode(data)
+            else:
+                signals = decode_values(rx.message, bytes(data))
         except Exception:  # cantools raises several types on garbage
             self._reject(name, Reject.BAD_DATA)
             return None

@@ -181,7 +181,13 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
     if message.cycle_time is None:
         raise ContractError(f"{message.name} has no GenMsgCycleTime")
     attrs = message.dbc.attributes if message.dbc is not None else {}
-    profile_value = attrs["E2EProfile"].value if "E2EProfile" in attrs else e2e_default
+    profile_value = e2e_default
+    if "E2EProfile" in attrs:
+        attribute = attrs["E2EProfile"]
+        profile_value = attribute.value
+        choices = attribute.definition.choices
+        if isinstance(profile_value, int) and choices and 0 <= profile_value < len(choices):
+            profile_value = choices[profile_value]  # cantools gives ENUM values as indices
     try:
         e2e = E2EProfile(profile_value)
     except ValueError:

@@ -17,6 +17,7 @@ Used by the runtime tests, by ``scripts/bench_runtime.py`` and as a demo:
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -48,6 +49,13 @@ ROLES: dict[str, tuple[str, ...]] = {
     "bench": ("BENCH",),
 }
 _MIX_MODULO = 2**31 - 1
+#: What each role decodes. The bench, like the real recorder, stores every frame
+#: raw and decodes only the status it steers the run by.
+CONSUMES: dict[str, tuple[str, ...] | None] = {
+    "plant": None,  # everything its identities receive in the DBC
+    "tcu": None,
+    "bench": ("ETC2", "TCU_STAT", "LMC_STAT", "BMS_STAT"),
+}
 
 
 class ScheduleNode(CanNode):
@@ -64,14 +72,19 @@ class ScheduleNode(CanNode):
         role: str,
         ticks: int | None = None,
         tx_log: TextIO | None = None,
+        die_at: int | None = None,
     ) -> None:
         identities = ROLES[role]
-        consumes = sorted({m for i in identities for m in received_by(contract, i)})
+        consumes = CONSUMES[role] or sorted(
+            {m for i in identities for m in received_by(contract, i)}
+        )
         super().__init__(contract, identities, consumes)
         self.role = role
         self.ticks = ticks
         self.mix = 0
         self.tx_log = tx_log
+        self.die_at = die_at
+        self.frames_heard = 0
         self._last_tick = -1
         self._signals = {
             name: [
@@ -81,6 +94,10 @@ class ScheduleNode(CanNode):
             ]
             for name in self.schedule.names
         }
+
+    def receive(self, msg: can.Message, now_ms: int) -> None:
+        self.frames_heard += 1
+        super().receive(msg, now_ms)
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         # commutative: the order of frames within one delivery batch does not matter
@@ -97,6 +114,10 @@ class ScheduleNode(CanNode):
         return values
 
     def step(self, tick: int) -> list[can.Message]:
+        if self.die_at is not None and tick >= self.die_at:
+            if self.tx_log is not None:
+                self.tx_log.flush()
+            os._exit(9)  # a crash, for the tests: no clean-up, no goodbye frame
         self._last_tick = tick
         out = [self.pack(name, self._values(name, tick)) for name in self.schedule.due(tick)]
         if self.tx_log is not None:
@@ -119,6 +140,8 @@ def run_role(
     tx_log: TextIO | None,
     participants: Sequence[str] | None = None,
     timeout_s: float = 2.0,
+    join_timeout_s: float = 30.0,
+    die_at: int | None = None,
 ) -> list[RuntimeStats]:
     """Run one demo role (or ``all`` in process) and return the stats."""
     contract = database.load()
@@ -137,7 +160,7 @@ def run_role(
             return list(stats.values())
         options = {"port": port} if port is not None else {}
         config = resolve(interface, channel, options)
-        node = ScheduleNode(contract, role, ticks, tx_log)
+        node = ScheduleNode(contract, role, ticks, tx_log, die_at)
         bus = open_bus(config)
         try:
             if clock == "realtime":
@@ -147,12 +170,26 @@ def run_role(
             if participants is not None:
                 chosen = {p: chosen[p] for p in participants}
             if role == "plant":
-                master = LockstepMaster(contract, bus, node, chosen, timeout_s=timeout_s, stop=stop)
+                master = LockstepMaster(
+                    contract,
+                    bus,
+                    node,
+                    chosen,
+                    timeout_s=timeout_s,
+                    join_timeout_s=join_timeout_s,
+                    stop=stop,
+                )
                 return [master.run(max_ticks=ticks)]
             period = chosen.get(node.identities[0], contract.period_ms(node.identities))
             return [
                 LockstepParticipant(
-                    contract, bus, node, period, timeout_s=timeout_s, stop=stop
+                    contract,
+                    bus,
+                    node,
+                    period,
+                    timeout_s=timeout_s,
+                    join_timeout_s=join_timeout_s,
+                    stop=stop,
                 ).run()
             ]
         finally:
@@ -182,6 +219,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="comma-separated lockstep participants the plant waits for (default: TCU,BENCH)",
     )
     parser.add_argument("--timeout", type=float, default=2.0, help="lockstep timeout, s")
+    parser.add_argument(
+        "--join-timeout",
+        type=float,
+        default=30.0,
+        help="seconds for all participants to join (default 30)",
+    )
+    parser.add_argument("--die-at", type=int, help=argparse.SUPPRESS)  # crash test hook
     parser.add_argument("--tx-log", type=Path, help="write every sent frame to this file")
     args = parser.parse_args(argv)
     if args.ticks <= 0:
@@ -198,6 +242,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             log,
             args.participants.split(",") if args.participants else None,
             args.timeout,
+            args.join_timeout,
+            args.die_at,
         )
     except BusLayerError as exc:
         print(f"{args.role}: {exc}", file=sys.stderr)

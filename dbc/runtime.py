@@ -193,7 +193,10 @@ class RuntimeStats:
 
     node: str
     clock: str
+    #: simulated ticks (ms) the run covered
     ticks: int = 0
+    #: ticks on which the node stepped (every ``period`` ticks)
+    steps: int = 0
     frames_sent: int = 0
     frames_received: int = 0
     #: datagrams or frames the transport could not turn into a CAN frame
@@ -354,6 +357,7 @@ def run_inproc(
             out.append(master_sim.sync(tick, state))
             stats[master.identities[0]].frames_sent += len(out)
             for _, node, _ in sims:
+                stats[node.identities[0]].frames_received += len(out)
                 for msg in out:
                     node.receive(msg, tick - 1)
             produced: list[tuple[Node, list[can.Message]]] = []
@@ -363,16 +367,21 @@ def run_inproc(
                 frames = node.step(tick)
                 frames.append(sim.ack(tick, AckKind.TICK_DONE))
                 stats[node.identities[0]].frames_sent += len(frames)
-                stats[node.identities[0]].ticks += 1
+                stats[node.identities[0]].steps += 1
                 produced.append((node, frames))
             for sender, frames in produced:
+                stats[master.identities[0]].frames_received += len(frames)
                 for msg in frames:
                     master.receive(msg, tick)
-                    for _, node, _ in sims:
-                        if node is not sender:
+                for _, node, _ in sims:
+                    if node is not sender:
+                        stats[node.identities[0]].frames_received += len(frames)
+                        for msg in frames:
                             node.receive(msg, tick)
-            stats[master.identities[0]].ticks += 1
+            stats[master.identities[0]].steps += 1
             tick += 1
+            for s in stats.values():
+                s.ticks = tick
             if state is not SimState.RUN:
                 break
     finally:
@@ -473,6 +482,7 @@ class LockstepMaster:
                 self._send(self.sim.sync(tick, state))
                 self._await_acks(tick)
                 self.stats.ticks += 1
+                self.stats.steps += 1
                 if self.on_tick is not None:
                     self.on_tick(tick)
                 tick += 1
@@ -605,13 +615,14 @@ class LockstepParticipant:
                         (self.master_name,),
                     )
                 last_tick = tick
+                self.stats.ticks = tick + 1
                 if tick % self.period_ms == 0:
                     for out in self.node.step(tick):
                         self.bus.send(out)
                         self.stats.frames_sent += 1
                     self.bus.send(self.sim.ack(tick, AckKind.TICK_DONE))
                     self.stats.frames_sent += 1
-                    self.stats.ticks += 1
+                    self.stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
                 if state is SimState.END:
@@ -698,6 +709,7 @@ class RealtimeLoop:
                     for msg in self.node.step(tick):
                         self.bus.send(msg)
                         self.stats.frames_sent += 1
+                    self.stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
                 self.stats.ticks += 1

@@ -1,0 +1,259 @@
+"""Packer and parser: E2E filling, every rejection case, health, robustness."""
+
+from __future__ import annotations
+
+import can
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dbc import database
+from dbc.codec import Packer, Parser, Reject
+from dbc.e2e import crc8_sae_j1850, j1939_tsc1_checksum
+from dbc.errors import EncodeError
+
+CONTRACT = database.load()
+
+SAC = {"SacMotorVoltage": -12.5, "SacEnable": 1, "SacRailSelect": 2}
+
+
+def sac_signals(voltage: float = -12.5) -> dict[str, float]:
+    names = [
+        s.name
+        for s in CONTRACT.message("SAC_CMD").message.signals
+        if s.name not in ("Counter", "CRC")
+    ]
+    values = {n: 0.0 for n in names}
+    values.update({k: v for k, v in SAC.items() if k in values})
+    values["SacMotorVoltage"] = voltage
+    return values
+
+
+def tcu_parser(**kwargs: object) -> Parser:
+    return Parser(CONTRACT, ["SAC_CMD", "TC1", "TSC1"], own_nodes=["EMT"], **kwargs)  # type: ignore[arg-type]
+
+
+def zero_signals(name: str) -> dict[str, float]:
+    out = {}
+    for s in CONTRACT.message(name).message.signals:
+        if s.name in ("Counter", "CRC", "Checksum"):
+            continue
+        low = float(s.minimum) if s.minimum is not None else 0.0
+        high = float(s.maximum) if s.maximum is not None else 0.0
+        out[s.name] = min(max(0.0, low), high)
+    return out
+
+
+def test_source_address_and_counter_filled() -> None:
+    packer = Packer(CONTRACT, "TCU")
+    frames = [packer.pack("SAC_CMD", sac_signals()) for _ in range(18)]
+    layout = CONTRACT.message("SAC_CMD").message
+    counters = [int(layout.decode(f.data)["Counter"]) for f in frames]
+    assert counters == [*range(16), 0, 1]
+    assert all(f.arbitration_id & 0xFF == 0x03 for f in frames)
+    assert all(f.is_extended_id and f.dlc == len(f.data) for f in frames)
+
+
+def test_crc_byte_is_crc8_of_pgn_and_payload() -> None:
+    frame = Packer(CONTRACT, "TCU").pack("SAC_CMD", sac_signals())
+    spec = CONTRACT.message("SAC_CMD")
+    crc_byte = spec.message.get_signal_by_name("CRC").start // 8
+    covered = spec.pgn.to_bytes(3, "little") + bytes(
+        b for i, b in enumerate(frame.data) if i != crc_byte
+    )
+    assert frame.data[crc_byte] == crc8_sae_j1850(covered)
+
+
+def test_tsc1_checksum_nibble() -> None:
+    frame = Packer(CONTRACT, "TCU").pack("TSC1", zero_signals("TSC1"))
+    assert frame.data[7] >> 4 == j1939_tsc1_checksum(frame.arbitration_id, frame.data)
+
+
+def test_round_trip_through_parser() -> None:
+    frame = Packer(CONTRACT, "TCU").pack("SAC_CMD", sac_signals(-12.5))
+    decoded = tcu_parser().parse(frame, now_ms=0)
+    assert decoded is not None
+    assert decoded.name == "SAC_CMD" and decoded.source == 0x03
+    assert decoded.signals["SacMotorVoltage"] == pytest.approx(-12.5, abs=0.005)
+
+
+def test_same_pgn_from_another_sender_is_found_by_pgn() -> None:
+    # SIM_ACK is defined with the TCU's address; the bench sends it with its own
+    frame = Packer(CONTRACT, "BENCH").pack(
+        "SIM_ACK", {"SimTick": 7, "SimNode": 0xF9, "SimAckKind": 0}
+    )
+    assert frame.arbitration_id & 0xFF == 0xF9
+    assert CONTRACT.lookup(frame.arbitration_id) is CONTRACT.message("SIM_ACK")
+
+
+def test_out_of_range_is_saturated_and_counted() -> None:
+    packer = Packer(CONTRACT, "TCU")
+    high = float(CONTRACT.message("SAC_CMD").message.get_signal_by_name("SacMotorVoltage").maximum)
+    frame = packer.pack("SAC_CMD", sac_signals(high + 100.0))
+    decoded = tcu_parser().parse(frame, 0)
+    assert decoded is not None and decoded.signals["SacMotorVoltage"] == pytest.approx(high)
+    assert packer.saturations[("SAC_CMD", "SacMotorVoltage")] == 1
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_non_finite_values_refused(bad: float) -> None:
+    with pytest.raises(EncodeError, match="not finite"):
+        Packer(CONTRACT, "TCU").pack("SAC_CMD", sac_signals(bad))
+
+
+def test_missing_signal_and_unknown_message_refused() -> None:
+    packer = Packer(CONTRACT, "TCU")
+    with pytest.raises(EncodeError, match="missing signal"):
+        packer.pack("SAC_CMD", {"SacMotorVoltage": 1.0})
+    with pytest.raises(EncodeError, match="unknown message"):
+        packer.pack("NOPE", {})
+
+
+# ------------------------------------------------------------------ rejections
+
+
+def _frame(packer: Packer) -> can.Message:
+    return packer.pack("SAC_CMD", sac_signals())
+
+
+def test_unknown_id() -> None:
+    parser = tcu_parser()
+    assert parser.parse(can.Message(arbitration_id=0x18FEEE00, data=bytes(8)), 0) is None
+    assert parser.rejections[("0x18FEEE00", Reject.UNKNOWN_ID)] == 1
+
+
+def test_standard_and_remote_frames() -> None:
+    parser = tcu_parser()
+    std = can.Message(arbitration_id=0x123, is_extended_id=False, data=bytes(8))
+    remote = can.Message(arbitration_id=0x08FF3003, is_remote_frame=True, dlc=4)
+    assert parser.parse(std, 0) is None and parser.parse(remote, 0) is None
+    assert sum(n for (_, r), n in parser.rejections.items() if r is Reject.NOT_DATA_FRAME) == 2
+
+
+def test_own_echo() -> None:
+    parser = Parser(CONTRACT, ["SAC_CMD"], own_nodes=["TCU"])
+    assert parser.parse(_frame(Packer(CONTRACT, "TCU")), 0) is None
+    assert parser.rejections[("SAC_CMD", Reject.OWN_ECHO)] == 1
+
+
+def test_foreign_source_address() -> None:
+    parser = tcu_parser()
+    frame = Packer(CONTRACT, "BENCH").pack("SAC_CMD", sac_signals())  # only the TCU may
+    assert parser.parse(frame, 0) is None
+    assert parser.rejections[("SAC_CMD", Reject.FOREIGN_SOURCE)] == 1
+    allowed = tcu_parser(allowed_senders={"SAC_CMD": ["TCU", "BENCH"]})
+    assert allowed.parse(frame, 0) is not None
+
+
+def test_wrong_dlc() -> None:
+    parser = tcu_parser()
+    good = _frame(Packer(CONTRACT, "TCU"))
+    short = can.Message(arbitration_id=good.arbitration_id, data=good.data[:-1])
+    assert parser.parse(short, 0) is None
+    assert parser.rejections[("SAC_CMD", Reject.WRONG_DLC)] == 1
+
+
+@pytest.mark.parametrize("bit", range(0, 32, 3))
+def test_bad_checksum_on_any_flipped_bit(bit: int) -> None:
+    parser = tcu_parser()
+    good = _frame(Packer(CONTRACT, "TCU"))
+    data = bytearray(good.data)
+    data[bit // 8] ^= 1 << (bit % 8)
+    assert parser.parse(can.Message(arbitration_id=good.arbitration_id, data=data), 0) is None
+    assert parser.rejections[("SAC_CMD", Reject.BAD_CHECKSUM)] == 1
+
+
+def test_tsc1_bad_checksum() -> None:
+    parser = tcu_parser()
+    good = Packer(CONTRACT, "TCU").pack("TSC1", zero_signals("TSC1"))
+    data = bytearray(good.data)
+    data[3] ^= 0x01
+    assert parser.parse(can.Message(arbitration_id=good.arbitration_id, data=data), 0) is None
+    assert parser.rejections[("TSC1", Reject.BAD_CHECKSUM)] == 1
+
+
+def test_repeated_and_skipped_counter() -> None:
+    parser = tcu_parser()
+    packer = Packer(CONTRACT, "TCU")
+    f0, f1, f2, f3, f4 = (_frame(packer) for _ in range(5))
+    assert parser.parse(f0, 0) is not None
+    assert parser.parse(f0, 1) is None  # repeated
+    assert parser.parse(f1, 2) is not None
+    assert parser.parse(f3, 3) is None  # f2 lost: skipped, resynchronised on f3
+    assert parser.parse(f4, 4) is not None
+    assert parser.rejections[("SAC_CMD", Reject.COUNTER_REPEATED)] == 1
+    assert parser.rejections[("SAC_CMD", Reject.COUNTER_SKIPPED)] == 1
+    assert parser.accepted["SAC_CMD"] == 3
+    del f2
+
+
+def test_out_of_range_raw_value_rejected() -> None:
+    spec = CONTRACT.message("TC1")
+    gear = spec.message.get_signal_by_name("TransRequestedGear")
+    values = zero_signals("TC1")
+    values["TransRequestedGear"] = float(gear.maximum) + 5 * gear.scale  # beyond the DBC range
+    values["Counter"] = 0
+    values["CRC"] = 0
+    data = bytearray(spec.message.encode(values, strict=False))
+    crc_byte = spec.message.get_signal_by_name("CRC").start // 8
+    covered = spec.pgn.to_bytes(3, "little") + bytes(b for i, b in enumerate(data) if i != crc_byte)
+    data[crc_byte] = crc8_sae_j1850(covered)
+    parser = tcu_parser()
+    assert parser.parse(can.Message(arbitration_id=spec.message.frame_id, data=data), 0) is None
+    assert parser.rejections[("TC1", Reject.OUT_OF_RANGE)] == 1
+
+
+def test_ignored_messages_are_not_rejections() -> None:
+    parser = tcu_parser()
+    frame = Packer(CONTRACT, "TCU").pack("ETC2", zero_signals("ETC2"))
+    assert parser.parse(frame, 0) is None
+    assert parser.ignored == 1 and parser.rejected_total == 0
+
+
+def test_health_follows_accepted_frames_only() -> None:
+    parser = tcu_parser()
+    packer = Packer(CONTRACT, "TCU")
+    assert not parser.valid(0, ["SAC_CMD"])
+    parser.parse(_frame(packer), 10)
+    assert parser.valid(16, ["SAC_CMD"]) and not parser.valid(17, ["SAC_CMD"])
+    bad = _frame(packer)
+    bad.data[0] ^= 0xFF
+    parser.parse(bad, 20)  # rejected: does not refresh health
+    assert not parser.valid(20, ["SAC_CMD"])
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.sampled_from(sorted(CONTRACT.messages)),
+    st.binary(min_size=0, max_size=8),
+    st.integers(0, 255),
+)
+def test_garbage_never_raises(name: str, data: bytes, source: int) -> None:
+    parser = Parser(CONTRACT, list(CONTRACT.messages), own_nodes=["TCU"])
+    frame_id = CONTRACT.message(name).frame_id(source)
+    result = parser.parse(can.Message(arbitration_id=frame_id, data=data), 0)
+    assert result is None or result.name == name
+
+
+@settings(max_examples=40, deadline=None)
+@given(data=st.data())
+@pytest.mark.parametrize("name", sorted(CONTRACT.messages))
+def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
+    """The fast bit placement gives cantools' bytes and values for every message."""
+    from dbc.codec import _BitLayout
+
+    message = CONTRACT.message(name).message
+    assert _BitLayout.supports(message)
+    raw = {
+        s.name: data.draw(
+            st.integers(-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1)
+            if s.is_signed
+            else st.integers(0, (1 << s.length) - 1)
+        )
+        for s in message.signals
+    }
+    expected = message.encode(raw, scaling=False, strict=False)
+    physical = message.decode(expected, decode_choices=False)
+    layout = _BitLayout(message)
+    assert bytes(layout.encode(physical)) == expected
+    assert layout.decode(expected) == physical
