@@ -126,7 +126,7 @@ def test_dead_participant_is_named_within_the_timeout(
 def test_missing_participant_never_joins(udp_endpoint: tuple[str, int], tmp_path: Path) -> None:
     group, port = udp_endpoint
     del tmp_path
-    proc = subprocess.run(
+    proc = subprocess.run(  # noqa: PLW1510 - the return code is asserted
         [
             sys.executable,
             "-m",

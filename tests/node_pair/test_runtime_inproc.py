@@ -8,8 +8,8 @@ import can
 import pytest
 
 from dbc import database
-from dbc.database import SIM_MESSAGES
 from dbc.codec import Decoded
+from dbc.database import SIM_MESSAGES
 from dbc.demo import ScheduleNode
 from dbc.runtime import CanNode, Schedule, default_participants, run_inproc
 

@@ -23,7 +23,7 @@ def sac_signals(voltage: float = -12.5) -> dict[str, float]:
         for s in CONTRACT.message("SAC_CMD").message.signals
         if s.name not in ("Counter", "CRC")
     ]
-    values = {n: 0.0 for n in names}
+    values = dict.fromkeys(names, 0.0)
     values.update({k: v for k, v in SAC.items() if k in values})
     values["SacMotorVoltage"] = voltage
     return values
