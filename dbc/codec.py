@@ -62,10 +62,15 @@ class _BitLayout:
     bytes against cantools for every message.
     """
 
-    __slots__ = ("fields", "length")
+    __slots__ = ("fields", "length", "padding")
 
     def __init__(self, message: Message) -> None:
         self.length = message.length
+        used = 0
+        for s in message.signals:
+            used |= ((1 << s.length) - 1) << s.start
+        #: unused bits are sent as 1, J1939's "not available" (cantools' padding=True)
+        self.padding = ((1 << (8 * message.length)) - 1) & ~used
         self.fields = tuple(
             (
                 s.name,
@@ -85,7 +90,7 @@ class _BitLayout:
         )
 
     def encode(self, values: Mapping[str, float]) -> bytearray:
-        acc = 0
+        acc = self.padding
         for name, start, mask, _, conversion in self.fields:
             acc |= (int(conversion.numeric_scaled_to_raw(values[name])) & mask) << start
         return bytearray(acc.to_bytes(self.length, "little"))
@@ -264,7 +269,7 @@ class Packer:
         if tx.bits is not None:
             data = tx.bits.encode(values)
         else:
-            data = bytearray(tx.message.encode(values, scaling=True, padding=False, strict=False))
+            data = bytearray(tx.message.encode(values, scaling=True, padding=True, strict=False))
         if tx.has_e2e:
             tx.e2e.seal(tx.frame_id, data)
         return can.Message(

@@ -252,7 +252,7 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
         )
         for s in message.signals
     }
-    expected = message.encode(raw, scaling=False, strict=False)
+    expected = message.encode(raw, scaling=False, strict=False, padding=True)
     physical = message.decode(expected, decode_choices=False)
     layout = _BitLayout(message)
     assert bytes(layout.encode(physical)) == expected
