@@ -398,10 +398,10 @@ class Parser:
             return None
         name, rx, verdict = route
         if verdict is not None:
-            if verdict is _IGNORED:
-                self.ignored += 1
-            else:
+            if isinstance(verdict, Reject):
                 self._reject(name, verdict)
+            else:
+                self.ignored += 1
             return None
         assert rx is not None
         source = arbitration_id & 0xFF

@@ -181,7 +181,7 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
     if message.cycle_time is None:
         raise ContractError(f"{message.name} has no GenMsgCycleTime")
     attrs = message.dbc.attributes if message.dbc is not None else {}
-    profile_value = e2e_default
+    profile_value: object = e2e_default
     if "E2EProfile" in attrs:
         attribute = attrs["E2EProfile"]
         profile_value = attribute.value
@@ -189,7 +189,7 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
         if isinstance(profile_value, int) and choices and 0 <= profile_value < len(choices):
             profile_value = choices[profile_value]  # cantools gives ENUM values as indices
     try:
-        e2e = E2EProfile(profile_value)
+        e2e = E2EProfile(str(profile_value))
     except ValueError:
         raise ContractError(f"{message.name}: unknown E2EProfile {profile_value!r}") from None
     names = {s.name for s in message.signals}
