@@ -1,0 +1,95 @@
+"""The realtime loop with an injected clock: lateness, overruns, deadline misses."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from dbc import database
+from dbc.codec import Decoded
+from dbc.runtime import CanNode, RealtimeLoop
+
+CONTRACT = database.load()
+
+
+class FakeClock:
+    """Wall clock under test control: sleeping jumps, each read costs 1 us."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        self.now += 1e-6
+        return self.now
+
+    def sleep(self, seconds: float) -> None:
+        self.now += seconds + 50e-6  # the OS wakes us 50 us late
+
+
+class SlowNode(CanNode):
+    """Sends SAC_CMD; some ticks take longer than the period."""
+
+    def __init__(self, clock: FakeClock, slow_ticks: dict[int, float]) -> None:
+        super().__init__(CONTRACT, ["TCU"], ["EMT_SENS1"])
+        self.clock = clock
+        self.slow_ticks = slow_ticks
+        self.heard: list[tuple[str, int]] = []
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        self.heard.append((frame.name, now_ms))
+
+    def step(self, tick: int) -> list[can.Message]:
+        self.clock.now += self.slow_ticks.get(tick, 0.0)
+        return [self.pack("SAC_CMD", {"SacMotorVoltage": 1.0, "SacEnable": 1, "SacRailSelect": 0})]
+
+
+@pytest.fixture
+def buses() -> tuple[can.BusABC, can.BusABC]:
+    a = can.Bus(interface="virtual", channel="rt-test")
+    b = can.Bus(interface="virtual", channel="rt-test")
+    yield a, b
+    a.shutdown()
+    b.shutdown()
+
+
+def test_on_time_ticks_are_not_late(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    clock = FakeClock()
+    node = SlowNode(clock, {})
+    loop = RealtimeLoop(buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep)
+    stats = loop.run(max_ticks=200)
+    assert stats.ticks == 200 and stats.steps == 200
+    assert stats.overruns == 0 and stats.deadline_misses == 0
+    # sleep ends 50 us late but 200 us before the deadline: the spin absorbs it
+    assert max(stats.lateness_s) < 5e-6
+    frames = [buses[1].recv(timeout=0) for _ in range(200)]
+    assert all(f is not None and f.arbitration_id & 0xFF == 0x03 for f in frames)
+
+
+def test_slow_ticks_count_misses_and_overruns(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    clock = FakeClock()
+    # tick 10 takes 1.8 ms: tick 11 starts ~0.8 ms late (a miss, not an overrun);
+    # tick 50 takes 3.5 ms: ticks 51 and 52 start > 1 ms late (overruns), 53 just over 0.5 ms
+    node = SlowNode(clock, {10: 1.8e-3, 50: 3.5e-3})
+    stats = RealtimeLoop(buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep).run(100)
+    late_ms = [x * 1e3 for x in stats.lateness_s]
+    assert late_ms[11] == pytest.approx(0.8, abs=0.05)
+    assert late_ms[51] == pytest.approx(2.5, abs=0.05)
+    assert late_ms[52] == pytest.approx(1.5, abs=0.05)
+    assert stats.overruns == 2  # 51 and 52 started after the next tick was due
+    assert stats.deadline_misses == 4  # 11, 51, 52, 53
+    summary = stats.lateness_summary()
+    assert summary["max_ms"] == pytest.approx(2.5, abs=0.05)
+
+
+def test_frames_between_ticks_are_read_with_the_tick_time(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    clock = FakeClock()
+    node = SlowNode(clock, {})
+    from dbc.codec import Packer
+
+    emt = Packer(CONTRACT, "EMT")
+    values = {"SacMotorAngle": 0.5, "SacMotorSpeed": 0.0, "SacMotorCurrent": 0.0}
+    buses[1].send(emt.pack("EMT_SENS1", values))
+    RealtimeLoop(buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep).run(3)
+    assert node.heard == [("EMT_SENS1", 0)]
