@@ -283,13 +283,18 @@ def format_table(
         raise ValueError("nothing to format: give a worst-case or a measured load")
     lines: list[str] = []
     if worst is not None:
-        lines.append(f"Worst-case load from the DBC at {worst.bitrate / 1e6:g} Mbit/s "
-                     "(maximum bit stuffing, 3-bit interframe space)")
-        lines.append(f"{'message':<12} {'id':>10} {'cycle ms':>8} {'dlc':>3} {'bits':>4} "
-                     f"{'load %':>7}")
+        lines.append(
+            f"Worst-case load from the DBC at {worst.bitrate / 1e6:g} Mbit/s "
+            "(maximum bit stuffing, 3-bit interframe space)"
+        )
+        lines.append(
+            f"{'message':<12} {'id':>10} {'cycle ms':>8} {'dlc':>3} {'bits':>4} {'load %':>7}"
+        )
         for r in worst.rows:
-            lines.append(f"{r.name:<12} {r.frame_id:#010x} {r.cycle_ms:>8} {r.dlc:>3} "
-                         f"{r.bits:>4} {100 * r.fraction:>7.2f}")
+            lines.append(
+                f"{r.name:<12} {r.frame_id:#010x} {r.cycle_ms:>8} {r.dlc:>3} "
+                f"{r.bits:>4} {100 * r.fraction:>7.2f}"
+            )
         lines.append(f"{'total':<12} {'':>10} {'':>8} {'':>3} {'':>4} {100 * worst.total:>7.2f}")
         if worst.excluded:
             lines.append(f"(not counted: {', '.join(worst.excluded)})")
@@ -299,10 +304,12 @@ def format_table(
         names: dict[int, str] = {}
         if db is not None:
             names = {_pgn_key(m.frame_id): m.name for m in db.messages if m.is_extended_frame}
-        lines.append(f"Measured load at {measured.bitrate / 1e6:g} Mbit/s: {measured.frames} "
-                     f"frames in {measured.duration_s:.3f} s, mean {100 * measured.mean:.2f} %, "
-                     f"peak {100 * measured.peak:.2f} % over {1000 * measured.window_s:g} ms "
-                     f"at t = {measured.peak_start_s:.3f} s")
+        lines.append(
+            f"Measured load at {measured.bitrate / 1e6:g} Mbit/s: {measured.frames} "
+            f"frames in {measured.duration_s:.3f} s, mean {100 * measured.mean:.2f} %, "
+            f"peak {100 * measured.peak:.2f} % over {1000 * measured.window_s:g} ms "
+            f"at t = {measured.peak_start_s:.3f} s"
+        )
         lines.append(f"{'id':>10} {'message':<12} {'frames':>8} {'per s':>9}")
         for arb, count in measured.frame_counts.items():
             rate = count / measured.duration_s if measured.duration_s > 0 else 0.0

@@ -51,7 +51,7 @@ def decode_values(message: Message, data: bytes) -> dict[str, float]:
     return cast(dict[str, float], message.decode(data, decode_choices=False, scaling=True))
 
 
-class _BitLayout:
+class BitLayout:
     """Packs and unpacks an all-little-endian message with shifts and masks.
 
     cantools' ``Message.encode``/``decode`` cost about 10 us and 6 us a frame
@@ -188,7 +188,7 @@ class _TxMessage:
     def __init__(self, spec: MessageSpec, source_address: int) -> None:
         self.name = spec.name
         self.message = spec.message
-        self.bits = _BitLayout(spec.message) if _BitLayout.supports(spec.message) else None
+        self.bits = BitLayout(spec.message) if BitLayout.supports(spec.message) else None
         self.frame_id = spec.frame_id(source_address)
         self.e2e = _E2ELayout(spec)
         self.has_e2e = spec.e2e is not E2EProfile.NONE
@@ -287,7 +287,7 @@ class _RxMessage:
     def __init__(self, spec: MessageSpec, allowed: frozenset[int]) -> None:
         self.name = spec.name
         self.message = spec.message
-        self.bits = _BitLayout(spec.message) if _BitLayout.supports(spec.message) else None
+        self.bits = BitLayout(spec.message) if BitLayout.supports(spec.message) else None
         self.length = spec.dlc
         self.allowed = allowed
         self.e2e = _E2ELayout(spec)

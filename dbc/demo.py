@@ -73,6 +73,7 @@ class ScheduleNode(CanNode):
         ticks: int | None = None,
         tx_log: TextIO | None = None,
         die_at: int | None = None,
+        fixed_content: bool = False,
     ) -> None:
         identities = ROLES[role]
         consumes = CONSUMES[role] or sorted(
@@ -84,7 +85,6 @@ class ScheduleNode(CanNode):
         self.mix = 0
         self.tx_log = tx_log
         self.die_at = die_at
-        self.frames_heard = 0
         self._last_tick = -1
         self._signals = {
             name: [
@@ -94,12 +94,14 @@ class ScheduleNode(CanNode):
             ]
             for name in self.schedule.names
         }
-
-    def receive(self, msg: can.Message, now_ms: int) -> None:
-        self.frames_heard += 1
-        super().receive(msg, now_ms)
+        #: fixed content: the same values every time (still packed and parsed per
+        #: frame), so a benchmark measures the runtime and codec, not this node
+        self.fixed_content = fixed_content
+        self._fixed = {name: self._values(name, 0) for name in self.schedule.names}
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
+        if self.fixed_content:
+            return
         # commutative: the order of frames within one delivery batch does not matter
         self.mix = (
             self.mix + sum(round(v * 1000) for v in frame.signals.values()) + now_ms
@@ -119,7 +121,10 @@ class ScheduleNode(CanNode):
                 self.tx_log.flush()
             os._exit(9)  # a crash, for the tests: no clean-up, no goodbye frame
         self._last_tick = tick
-        out = [self.pack(name, self._values(name, tick)) for name in self.schedule.due(tick)]
+        if self.fixed_content:
+            out = [self.pack(name, self._fixed[name]) for name in self.schedule.due(tick)]
+        else:
+            out = [self.pack(name, self._values(name, tick)) for name in self.schedule.due(tick)]
         if self.tx_log is not None:
             for msg in out:
                 self.tx_log.write(f"{tick} {msg.arbitration_id:08X} {msg.data.hex()}\n")
@@ -142,13 +147,16 @@ def run_role(
     timeout_s: float = 2.0,
     join_timeout_s: float = 30.0,
     die_at: int | None = None,
+    fixed_content: bool = False,
 ) -> list[RuntimeStats]:
     """Run one demo role (or ``all`` in process) and return the stats."""
     contract = database.load()
     stop = StopFlag().install()
     try:
         if role == "all":
-            nodes: list[Node] = [ScheduleNode(contract, r, ticks, tx_log) for r in ROLES]
+            nodes: list[Node] = [
+                ScheduleNode(contract, r, ticks, tx_log, fixed_content=fixed_content) for r in ROLES
+            ]
             periods = default_participants(contract)
             stats = run_inproc(
                 contract,
@@ -160,7 +168,7 @@ def run_role(
             return list(stats.values())
         options = {"port": port} if port is not None else {}
         config = resolve(interface, channel, options)
-        node = ScheduleNode(contract, role, ticks, tx_log, die_at)
+        node = ScheduleNode(contract, role, ticks, tx_log, die_at, fixed_content)
         bus = open_bus(config)
         try:
             if clock == "realtime":

@@ -51,7 +51,7 @@ from types import FrameType
 
 import can
 
-from dbc.codec import Decoded, Packer, Parser, decode_values
+from dbc.codec import BitLayout, Decoded, Packer, Parser
 from dbc.database import SIM_MESSAGES, Contract, MessageSpec
 from dbc.errors import LockstepError
 
@@ -201,8 +201,11 @@ class RuntimeStats:
     frames_received: int = 0
     #: datagrams or frames the transport could not turn into a CAN frame
     transport_errors: int = 0
+    #: wall and CPU time of the ticks (lockstep: from the first tick, after joining)
     wall_s: float = 0.0
     cpu_s: float = 0.0
+    #: lockstep: wall time spent waiting for every participant to join
+    join_s: float = 0.0
     #: realtime only: lateness of each tick start, in s
     lateness_s: array = field(default_factory=lambda: array("d"))
     overruns: int = 0  # realtime: a tick started after the next one was due
@@ -267,8 +270,10 @@ class _SimFrames:
         self.packer = Packer(contract, identity)
         self.sync_spec = contract.message("SIM_SYNC")
         self.ack_spec = contract.message("SIM_ACK")
-        self.sync_key = self.sync_spec.key
-        self.ack_key = self.ack_spec.key
+        self.sync_pgn = self.sync_spec.pgn  # PDU2 PGNs: no destination to compare
+        self.ack_pgn = self.ack_spec.pgn
+        self._sync_bits = BitLayout(self.sync_spec.message)
+        self._ack_bits = BitLayout(self.ack_spec.message)
 
     def sync(self, tick: int, state: SimState) -> can.Message:
         return self.packer.pack("SIM_SYNC", {"SimTick": tick, "SimState": int(state)})
@@ -278,21 +283,22 @@ class _SimFrames:
             "SIM_ACK", {"SimTick": tick, "SimNode": self.address, "SimAckKind": int(kind)}
         )
 
-    def kind_of(self, msg: can.Message) -> str | None:
-        """``"sync"``, ``"ack"`` or ``None`` for a vehicle frame."""
-        spec = self.contract.lookup(msg.arbitration_id)
-        if spec is self.sync_spec:
-            return "sync"
-        if spec is self.ack_spec:
-            return "ack"
-        return None
+    def is_sync(self, msg: can.Message) -> bool:
+        return (
+            msg.arbitration_id >> 8
+        ) & 0x3FFFF == self.sync_pgn and msg.dlc == self._sync_bits.length
+
+    def is_ack(self, msg: can.Message) -> bool:
+        return (
+            msg.arbitration_id >> 8
+        ) & 0x3FFFF == self.ack_pgn and msg.dlc == self._ack_bits.length
 
     def read_sync(self, msg: can.Message) -> tuple[int, SimState]:
-        values = decode_values(self.sync_spec.message, bytes(msg.data))
+        values = self._sync_bits.decode(msg.data)
         return int(values["SimTick"]), SimState(int(values["SimState"]))
 
     def read_ack(self, msg: can.Message) -> tuple[str, int, AckKind]:
-        values = decode_values(self.ack_spec.message, bytes(msg.data))
+        values = self._ack_bits.decode(msg.data)
         source = msg.arbitration_id & 0xFF
         node = self.contract.node_by_address.get(source, f"0x{source:02X}")
         return node, int(values["SimTick"]), AckKind(int(values["SimAckKind"]))
@@ -430,10 +436,12 @@ class LockstepMaster:
         if msg.arbitration_id & 0xFF in self.own:
             return None
         self.stats.frames_received += 1
-        kind = self.sim.kind_of(msg)
         self.node.receive(msg, now_ms)
-        if kind == "ack":
-            return self.sim.read_ack(msg)
+        if self.sim.is_ack(msg):
+            try:
+                return self.sim.read_ack(msg)
+            except ValueError:  # an unknown SimAckKind: not an acknowledgement
+                return None
         return None
 
     def _join(self) -> None:
@@ -470,6 +478,8 @@ class LockstepMaster:
         tick = 0
         try:
             self._join()
+            self.stats.join_s = time.perf_counter() - wall0
+            wall0, cpu0 = time.perf_counter(), time.process_time()
             while True:
                 for msg in self.node.step(tick):
                     self._send(msg)
@@ -601,10 +611,16 @@ class LockstepParticipant:
                 if msg.arbitration_id & 0xFF in self.own:
                     continue
                 self.stats.frames_received += 1
-                if self.sim.kind_of(msg) != "sync":
+                if not self.sim.is_sync(msg):
                     self.node.receive(msg, last_tick)
                     continue
-                tick, state = self.sim.read_sync(msg)
+                try:
+                    tick, state = self.sim.read_sync(msg)
+                except ValueError:  # an unknown SimState: not a sync frame
+                    continue
+                if not joined:
+                    self.stats.join_s = time.perf_counter() - wall0
+                    wall0, cpu0 = time.perf_counter(), time.process_time()
                 self.node.receive(msg, last_tick)
                 joined = True
                 silent_since = time.monotonic()

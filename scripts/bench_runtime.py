@@ -99,14 +99,19 @@ def bare_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[
                     msg = bus.recv(timeout=2.0)
                     if msg is None:
                         raise SystemExit(f"bare plant: no ACK at tick {tick}")
-                    if msg.arbitration_id >> 8 == ack_id >> 8 and int.from_bytes(
-                        msg.data[:4], "little"
-                    ) == tick and msg.data[5] == AckKind.TICK_DONE:
+                    if (
+                        msg.arbitration_id >> 8 == ack_id >> 8
+                        and int.from_bytes(msg.data[:4], "little") == tick
+                        and msg.data[5] == AckKind.TICK_DONE
+                    ):
                         waiting.discard(database.load().node_by_address[msg.arbitration_id & 0xFF])
         else:
             period = periods[ROLES[role][0]]
-            join = can.Message(arbitration_id=ack_id, is_extended_id=True,
-                               data=bytes([0, 0, 0, 0, address, int(AckKind.JOIN)]))
+            join = can.Message(
+                arbitration_id=ack_id,
+                is_extended_id=True,
+                data=bytes([0, 0, 0, 0, address, int(AckKind.JOIN)]),
+            )
             joined = False
             next_join = 0.0
             while True:
@@ -127,9 +132,13 @@ def bare_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[
                 if tick % period == 0:
                     for name in schedule.due(tick):
                         bus.send(frames[name])
-                    bus.send(can.Message(
-                        arbitration_id=ack_id, is_extended_id=True,
-                        data=tick.to_bytes(4, "little") + bytes([address, 0])))
+                    bus.send(
+                        can.Message(
+                            arbitration_id=ack_id,
+                            is_extended_id=True,
+                            data=tick.to_bytes(4, "little") + bytes([address, 0]),
+                        )
+                    )
                 if msg.data[4] == SimState.END:
                     break
     finally:
@@ -154,9 +163,13 @@ def runtime_role(role: str, ticks: int, group: str, port: int, clock: str) -> di
     """The real runtime (codec, E2E, health) running one role."""
     from dbc.demo import run_role
 
-    stats = run_role(role, ticks, "udp_multicast", group, port, clock, None)[0]
-    out = {"wall_s": stats.wall_s, "rtf": stats.rtf, "cpu_s": stats.cpu_s,
-           "deadline_misses": float(stats.deadline_misses)}
+    stats = run_role(role, ticks, "udp_multicast", group, port, clock, None, fixed_content=True)[0]
+    out = {
+        "wall_s": stats.wall_s,
+        "rtf": stats.rtf,
+        "cpu_s": stats.cpu_s,
+        "deadline_misses": float(stats.deadline_misses),
+    }
     if stats.lateness_s:
         out.update(_late(list(stats.lateness_s)))
     return out
@@ -166,9 +179,9 @@ def _three_processes(kind: str, ticks: int, clock: str) -> dict[str, dict[str, f
     group, port = private_udp_endpoint()
     procs = {
         role: subprocess.Popen(
-            [sys.executable, __file__, "--child", kind, role, str(ticks), group, str(port),
-             clock],
-            stdout=subprocess.PIPE, text=True,
+            [sys.executable, __file__, "--child", kind, role, str(ticks), group, str(port), clock],
+            stdout=subprocess.PIPE,
+            text=True,
         )
         for role in ROLE_ORDER
     }
@@ -183,7 +196,10 @@ def _three_processes(kind: str, ticks: int, clock: str) -> dict[str, dict[str, f
 
 def inproc(ticks: int) -> float:
     contract = database.load()
-    nodes = [ScheduleNode(contract, role, ticks) for role in ("plant", "tcu", "bench")]
+    nodes = [
+        ScheduleNode(contract, role, ticks, fixed_content=True)
+        for role in ("plant", "tcu", "bench")
+    ]
     periods = default_participants(contract)
     stats = run_inproc(contract, nodes[0], [(n, periods[n.identities[0]]) for n in nodes[1:]])
     return stats["PLANT"].rtf
@@ -200,10 +216,13 @@ def main() -> int:
         print(json.dumps(func(role, int(ticks), group, int(port), clock)))
         return 0
     contract = database.load()
-    frames_per_s = sum(1000 // s.cycle_ms for s in contract.messages.values()
-                       if s.name not in SIM_MESSAGES)
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, {_cpu_model()}, "
-          f"Python {platform.python_version()}, python-can {can.__version__}")
+    frames_per_s = sum(
+        1000 // s.cycle_ms for s in contract.messages.values() if s.name not in SIM_MESSAGES
+    )
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()} cores, {_cpu_model()}, "
+        f"Python {platform.python_version()}, python-can {can.__version__}"
+    )
     print(f"schedule: {frames_per_s} vehicle frames per simulated second, + SIM_SYNC/SIM_ACK")
     print(f"ticks per measurement: {args.ticks}")
     print()
@@ -213,24 +232,30 @@ def main() -> int:
     real = _three_processes("runtime", args.ticks, "lockstep")
     ratio = real["plant"]["rtf"] / bare["plant"]["rtf"]
     print(f"udp lockstep, bare python-can      rtf {bare['plant']['rtf']:6.2f}x")
-    print(f"udp lockstep, runtime              rtf {real['plant']['rtf']:6.2f}x "
-          f"({100 * ratio:.0f} % of bare)")
+    print(
+        f"udp lockstep, runtime              rtf {real['plant']['rtf']:6.2f}x "
+        f"({100 * ratio:.0f} % of bare)"
+    )
     for label, result in (("bare", bare), ("runtime", real)):
         cpu = {r: result[r]["cpu_s"] / args.ticks * 1e6 for r in ROLE_ORDER}
-        print(f"  CPU per tick ({label}): "
-              + ", ".join(f"{r} {v:.0f} us" for r, v in cpu.items()))
+        print(f"  CPU per tick ({label}): " + ", ".join(f"{r} {v:.0f} us" for r, v in cpu.items()))
     rt_ticks = min(args.ticks, 5000)
     bare_rt = _three_processes("bare", rt_ticks, "realtime")
     real_rt = _three_processes("runtime", rt_ticks, "realtime")
-    print(f"realtime over udp ({rt_ticks} ticks), lateness of tick starts, ms "
-          "(median / p99 / max):")
+    print(
+        f"realtime over udp ({rt_ticks} ticks), lateness of tick starts, ms (median / p99 / max):"
+    )
     for role in ("plant", "tcu", "bench"):
         b, r = bare_rt[role], real_rt[role]
-        print(f"  {role:5s} bare    {b['late_median_ms']:.3f} / {b['late_p99_ms']:.3f} / "
-              f"{b['late_max_ms']:.3f}")
-        print(f"  {role:5s} runtime {r['late_median_ms']:.3f} / {r['late_p99_ms']:.3f} / "
-              f"{r['late_max_ms']:.3f}   deadline misses (>0.5 ms) "
-              f"{int(r['deadline_misses'])}")
+        print(
+            f"  {role:5s} bare    {b['late_median_ms']:.3f} / {b['late_p99_ms']:.3f} / "
+            f"{b['late_max_ms']:.3f}"
+        )
+        print(
+            f"  {role:5s} runtime {r['late_median_ms']:.3f} / {r['late_p99_ms']:.3f} / "
+            f"{r['late_max_ms']:.3f}   deadline misses (>0.5 ms) "
+            f"{int(r['deadline_misses'])}"
+        )
     return 0
 
 
