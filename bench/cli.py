@@ -22,7 +22,8 @@ def _cmd_busload(args: argparse.Namespace) -> int:
             print(f"bench busload: no such log {args.log}", file=sys.stderr)
             return 2
         print()
-        print(busload.format_measured(busload.measured_load_from_log(args.log)))
+        measured = busload.measured_load_from_log(args.log)
+        print(busload.format_table(measured=measured, db=contract.db))
     return 0
 
 
@@ -103,9 +104,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if args.command == "busload":
             return _cmd_busload(args)
-        if args.command == "run" or args.command is None:
-            if args.command is None:
-                args = parser.parse_args(["run"])
+        if args.command is None:
+            parser.print_help()
+            return 2
+        if args.command == "run":
             return _cmd_run(args)
     except BusLayerError as exc:
         print(f"bench: {exc}", file=sys.stderr)

@@ -34,13 +34,16 @@ ALIASES = {"udp": "udp_multicast", "vcan": "socketcan"}
 #: off the local link).
 DEFAULT_UDP_GROUP = "239.74.163.2"
 DEFAULT_UDP_PORT = 43113
+#: Environment variable that lets udp_multicast frames leave the host. Off by
+#: default: a bench run stays on this machine unless asked otherwise.
+ALLOW_LAN_ENV = "HEVAMT_UDP_ALLOW_LAN"
 DEFAULT_VIRTUAL_CHANNEL = "hev_amt"
 DEFAULT_SOCKETCAN_CHANNEL = "vcan0"
 BITRATE = 1_000_000  # bit/s, the private powertrain bus of the contract
 
 VCAN_FIX = (
     "create it with 'sudo modprobe vcan && sudo ip link add dev vcan0 type vcan && "
-    "sudo ip link set up vcan0', or use --transport udp"
+    "sudo ip link set up vcan0', or use --interface udp_multicast"
 )
 
 
@@ -72,6 +75,12 @@ def _default_channel(interface: str) -> str:
     }.get(interface, "")
 
 
+def _python_can_configured() -> bool:
+    """True if python-can's environment or config files name an interface."""
+    sources = [can.util.load_environment_config(), can.util.load_file_config()]
+    return any(src.get("interface") or src.get("bustype") for src in sources)
+
+
 def resolve(
     interface: str | None = None,
     channel: str | None = None,
@@ -87,7 +96,7 @@ def resolve(
     :raises TransportError: if python-can's configuration names an unknown interface.
     """
     extra = dict(options or {})
-    if interface is None:
+    if interface is None and _python_can_configured():
         try:
             config = can.util.load_config()
         except can.CanInterfaceNotImplementedError as exc:
@@ -124,6 +133,7 @@ def _check_udp_route(group: str, port: int) -> None:
     probe = socket.socket(family, socket.SOCK_DGRAM)
     try:
         probe.connect((group, port))  # a route lookup only: UDP connect sends nothing
+        local = ipaddress.ip_address(probe.getsockname()[0])
     except OSError as exc:
         raise TransportError(
             f"no route for multicast group {group} ({exc.strerror}): run inside "
@@ -131,6 +141,13 @@ def _check_udp_route(group: str, port: int) -> None:
         ) from None
     finally:
         probe.close()
+    # on a multicast route over lo the kernel picks no source address (0.0.0.0)
+    if not (local.is_loopback or local.is_unspecified) and os.environ.get(ALLOW_LAN_ENV) != "1":
+        raise TransportError(
+            f"multicast group {group} would leave this host (route via {local}): run inside "
+            f"scripts/isolated-net, or route it over loopback ('ip route add {group} dev lo'), "
+            f"or set {ALLOW_LAN_ENV}=1 to share the bus with other hosts"
+        )
 
 
 def open_bus(config: BusConfig) -> can.BusABC:
@@ -161,7 +178,7 @@ def _explain(config: BusConfig, exc: Exception) -> str:
         if code == errno.EAFNOSUPPORT or "Address family not supported" in text:
             return (
                 "this kernel has no SocketCAN (address family AF_CAN not supported): "
-                "use --transport udp, or scripts/vcan-vm to run inside a VM with vcan"
+                "use --interface udp_multicast, or a Linux kernel with the vcan module"
             )
         if code == errno.ENODEV or "No such device" in text:
             return f"SocketCAN interface {config.channel} does not exist: {VCAN_FIX}"
