@@ -34,6 +34,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds of wall time to wait for a lockstep partner (default 2)",
     )
+    group.add_argument(
+        "--join-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds to wait for every lockstep node to join at start-up (default 30)",
+    )
 
 
 def bus_options(args: argparse.Namespace) -> dict[str, int]:

@@ -240,10 +240,10 @@ def test_garbage_never_raises(name: str, data: bytes, source: int) -> None:
 @pytest.mark.parametrize("name", sorted(CONTRACT.messages))
 def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     """The fast bit placement gives cantools' bytes and values for every message."""
-    from dbc.codec import _BitLayout
+    from dbc.codec import BitLayout
 
     message = CONTRACT.message(name).message
-    assert _BitLayout.supports(message)
+    assert BitLayout.supports(message)
     raw = {
         s.name: data.draw(
             st.integers(-(1 << (s.length - 1)), (1 << (s.length - 1)) - 1)
@@ -254,6 +254,6 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     }
     expected = message.encode(raw, scaling=False, strict=False, padding=True)
     physical = message.decode(expected, decode_choices=False)
-    layout = _BitLayout(message)
+    layout = BitLayout(message)
     assert bytes(layout.encode(physical)) == expected
     assert layout.decode(expected) == physical

@@ -1,0 +1,96 @@
+"""Running one node process under the clock chosen on its command line.
+
+Shared by ``tcu`` and ``plant-node`` (and the bench's own node): opens the bus,
+picks the driver for the clock and the node's role (the plant is the lockstep
+time master, the others participate), turns every bus-layer failure into one
+line on stderr and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from collections.abc import Mapping
+
+from dbc.cli_common import bus_options
+from dbc.database import Contract
+from dbc.errors import BusLayerError
+from dbc.runtime import (
+    LockstepMaster,
+    LockstepParticipant,
+    Node,
+    RealtimeLoop,
+    RuntimeStats,
+    StopFlag,
+    default_participants,
+)
+from dbc.transport import open_bus, resolve
+
+EXIT_OK = 0
+EXIT_INTERRUPTED = 1
+EXIT_FAILED = 2
+
+
+def run_node(
+    prog: str,
+    contract: Contract,
+    node: Node,
+    args: argparse.Namespace,
+    master: bool,
+    participants: Mapping[str, int] | None = None,
+    max_ticks: int | None = None,
+) -> tuple[int, RuntimeStats | None]:
+    """Run ``node`` on the bus and clock of ``args``; one-line errors.
+
+    :returns: exit status and the driver's stats (``None`` if the bus never opened).
+    """
+    logging.basicConfig(level=logging.WARNING, format=f"{prog}: %(message)s")
+    stop = StopFlag().install()
+    stats: RuntimeStats | None = None
+    try:
+        config = resolve(args.interface, args.channel, bus_options(args))
+        bus = open_bus(config)
+        try:
+            if args.clock == "realtime":
+                period = contract.period_ms(node.identities)
+                driver = RealtimeLoop(bus, node, contract, period, stop=stop)
+                stats = driver.stats
+                driver.run(max_ticks=max_ticks)
+            elif master:
+                chosen = dict(participants or default_participants(contract))
+                lockstep = LockstepMaster(
+                    contract,
+                    bus,
+                    node,
+                    chosen,
+                    timeout_s=args.lockstep_timeout,
+                    join_timeout_s=args.join_timeout,
+                    stop=stop,
+                )
+                stats = lockstep.stats
+                lockstep.run(max_ticks=max_ticks)
+            else:
+                period = contract.period_ms(node.identities)
+                follower = LockstepParticipant(
+                    contract,
+                    bus,
+                    node,
+                    period,
+                    timeout_s=args.lockstep_timeout,
+                    join_timeout_s=args.join_timeout,
+                    stop=stop,
+                )
+                stats = follower.stats
+                follower.run()
+        finally:
+            node.close()
+            bus.shutdown()
+    except BusLayerError as exc:
+        sys.stderr.write(f"{prog}: {exc}\n")
+        return EXIT_FAILED, stats
+    finally:
+        stop.restore()
+    if stats is not None and stats.interrupted:
+        return EXIT_INTERRUPTED, stats
+    return EXIT_OK, stats

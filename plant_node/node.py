@@ -1,0 +1,337 @@
+"""The plant emulator as a CAN node: the ECUs of the bench hardware on one bus.
+
+One process sends as seven DBC nodes: the engine ECU (ENG: EEC1), the EM
+inverter (MG1: MG1_STAT), the clutch actuator (CLU: CLU_STAT), the shift
+actuator and gearbox sensors (EMT: EMT_SENS1/2), the load motor (LMC:
+LMC_STAT), the battery (BMS: BMS_STAT) and the emulator's own channel (PLANT:
+DAQ, and SIM_SYNC as lockstep time master). It consumes TSC1, MG1_CMD,
+CLU_CMD, SAC_CMD (from the TCU), LMC_CMD and BENCH_CTRL (from the bench).
+
+Each tick ``k`` (ms): integrate from ``t_{k-1}`` to ``t_k`` with the latest
+valid commands (:class:`plant_node.plant.Plant`), then send what is due at
+``k``. The mapping between CAN signals and physical commands is the pure
+function :func:`commands_from_bus`; a command message that times out falls
+back as a real ECU would (DESIGN.md section 10):
+
+* TSC1 lost: no override, the engine follows its own driver demand (pedal);
+* MG1_CMD lost: inverter off (zero torque), MG1_STAT reports ``Fault``;
+* CLU_CMD lost: the (normally open) clutch is released;
+* SAC_CMD lost: shift motor bridge disabled, 0 V.
+
+Each loss is counted per message (:attr:`PlantNode.command_losses`) and
+logged once when it starts.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import can
+
+from dbc.codec import Decoded
+from dbc.database import Contract
+from dbc.runtime import CanNode
+from plant_node.clutch import ClutchMode
+from plant_node.config import PlantConfig
+from plant_node.electric_machine import EmMode
+from plant_node.engine import EngineOverrideMode
+from plant_node.gearbox import GearState
+from plant_node.params import PlantParams
+from plant_node.plant import Plant, PlantCommands, PlantMeasurements
+
+log = logging.getLogger(__name__)
+
+IDENTITIES = ("PLANT", "ENG", "MG1", "CLU", "EMT", "LMC", "BMS")
+CONSUMES = ("TSC1", "MG1_CMD", "CLU_CMD", "SAC_CMD", "LMC_CMD", "BENCH_CTRL")
+TICK_S = 0.001
+
+# J1939 / DBC enumerations used below (values of the DBC's VAL_ tables)
+_EEC1_TORQUE_MODE_PEDAL = 1  # SPN 899 "accelerator pedal / operator selection"
+_EEC1_TORQUE_MODE_TRANSMISSION = 6  # SPN 899 "transmission control" (TSC1 active)
+_MG1_STATE_OFF, _MG1_STATE_READY, _MG1_STATE_ACTIVE, _MG1_STATE_FAULT = 0, 1, 2, 3
+_CLU_MODE_OPEN, _CLU_MODE_FORCE, _CLU_MODE_CAPACITY = 0, 1, 2
+_GEAR_IN_TRANSIT, _GEAR_BUTTING = 9, 10
+_LMC_MODE_ROAD_LOAD = 1
+_BENCH_RUN_STATE_END = 2
+_NO_CONTROLLER = 0xFF  # SPN 1483: no device controls the engine
+RPM_PER_RAD_S = 30.0 / math.pi
+
+
+@dataclass(frozen=True)
+class BusInputs:
+    """The latest accepted command signals, ``None`` for a lost or unseen message."""
+
+    tsc1: Mapping[str, float] | None
+    mg1_cmd: Mapping[str, float] | None
+    clu_cmd: Mapping[str, float] | None
+    sac_cmd: Mapping[str, float] | None
+    bench_ctrl: Mapping[str, float] | None
+
+
+def percent_torque_nm(integer_pct: float, fraction_pct: float, reference_nm: float) -> float:
+    """J1939 torque from its 1 % part (SPN 518/513) and 0.125 % part (SPN 4191/4154)."""
+    return (integer_pct + fraction_pct) * reference_nm / 100.0
+
+
+def split_percent(torque_nm: float, reference_nm: float) -> tuple[float, float]:
+    """Torque as J1939's (1 % part, 0.125 % part), fraction rounded to 0.125 %."""
+    pct = torque_nm / reference_nm * 100.0
+    eighths = round(pct * 8.0)
+    whole, frac = divmod(eighths, 8)  # floor: the fraction is always 0..0.875
+    return float(whole), frac / 8.0
+
+
+def commands_from_bus(inputs: BusInputs, reference_torque_nm: float) -> PlantCommands:
+    """Physical commands from the latest command messages (pure; no I/O).
+
+    A ``None`` message is a lost one and gets its ECU's fallback.
+    """
+    pedal = inputs.bench_ctrl["PedalPosition"] if inputs.bench_ctrl is not None else 0.0
+    driver_demand_nm = pedal / 100.0 * reference_torque_nm  # the engine's own pedal map
+    override = EngineOverrideMode.NONE
+    torque_request = speed_request = 0.0
+    if inputs.tsc1 is not None:
+        override = EngineOverrideMode(int(inputs.tsc1["EngOverrideCtrlMode"]))
+        torque_request = percent_torque_nm(
+            inputs.tsc1["EngRqedTorque_TorqueLimit"],
+            inputs.tsc1["EngRqedTorqueFrac"],
+            reference_torque_nm,
+        )
+        speed_request = inputs.tsc1["EngRqedSpeed_SpeedLimit"]
+    em_mode, em_torque, em_speed = EmMode.OFF, 0.0, 0.0
+    if inputs.mg1_cmd is not None:
+        em_mode = EmMode(int(inputs.mg1_cmd["Mg1Mode"]))
+        em_torque = inputs.mg1_cmd["Mg1TorqueReq"]
+        em_speed = inputs.mg1_cmd["Mg1SpeedReq"]
+    clutch_mode, clutch_force, clutch_capacity = ClutchMode.FORCE, 0.0, 0.0
+    if inputs.clu_cmd is not None:
+        mode = int(inputs.clu_cmd["CluMode"])
+        if mode == _CLU_MODE_FORCE:
+            clutch_force = inputs.clu_cmd["CluForceReq"]
+        elif mode == _CLU_MODE_CAPACITY:
+            clutch_mode = ClutchMode.CAPACITY
+            clutch_capacity = inputs.clu_cmd["CluCapacityReq"]
+    voltage, enable, rail = 0.0, False, 0
+    if inputs.sac_cmd is not None:
+        enable = bool(inputs.sac_cmd["SacEnable"])
+        voltage = inputs.sac_cmd["SacMotorVoltage"] if enable else 0.0
+        rail = int(inputs.sac_cmd["SacRailSelect"]) + 1  # DBC 0..3 = rails 1..4
+    return PlantCommands(
+        engine_override_mode=override,
+        engine_torque_request_nm=torque_request,
+        engine_speed_request_rpm=speed_request,
+        driver_demand_torque_nm=driver_demand_nm,
+        engine_fuel_enable=True,
+        em_mode=em_mode,
+        em_torque_request_nm=em_torque,
+        em_speed_request_rpm=em_speed,
+        clutch_mode=clutch_mode,
+        clutch_force_request_n=clutch_force,
+        clutch_capacity_request_nm=clutch_capacity,
+        shift_motor_voltage_v=voltage,
+        shift_actuator_enable=enable,
+        shift_rail=rail,
+    )
+
+
+class PlantNode(CanNode):
+    """The plant emulator node.
+
+    :param contract: the bus contract.
+    :param params: plant parameters (the truth the TCU does not know exactly).
+    :param config: initial state and scenario settings.
+    :param max_ticks: finish after this many ticks (``None``: when the bench ends the run).
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        params: PlantParams | None = None,
+        config: PlantConfig | None = None,
+        max_ticks: int | None = None,
+    ) -> None:
+        super().__init__(contract, IDENTITIES, CONSUMES)
+        self.plant = Plant(params or PlantParams(), config or PlantConfig())
+        self.reference_torque_nm = contract.reference_torque_nm()
+        self.max_ticks = max_ticks
+        self._latest: dict[str, Mapping[str, float]] = {}
+        self._lost: set[str] = set()
+        #: message -> number of times its loss started (command timeouts).
+        self.command_losses: dict[str, int] = dict.fromkeys(CONSUMES, 0)
+        self._tick = -1
+        self._commands = PlantCommands()
+        self._end_requested = False
+        self._controller_sa = contract.node_address["TCU"]
+
+    # ----------------------------------------------------------------- receive
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        self._latest[frame.name] = frame.signals
+        if frame.name == "LMC_CMD" and int(frame.signals["LmcMode"]) == _LMC_MODE_ROAD_LOAD:
+            s = frame.signals
+            self.plant.set_load(s["VehicleMass"], s["RoadGrade"], s["ExtraLoadTorque"])
+        elif (
+            frame.name == "BENCH_CTRL"
+            and int(frame.signals["BenchRunState"]) == _BENCH_RUN_STATE_END
+        ):
+            self._end_requested = True
+
+    def _valid(self, name: str, now_ms: int) -> Mapping[str, float] | None:
+        alive = self.parser.health.alive(name, now_ms)
+        if not alive and name in self._latest and name not in self._lost:
+            self._lost.add(name)
+            self.command_losses[name] += 1
+            log.warning("plant: %s timed out at %d ms: fallback of its ECU", name, now_ms)
+        elif alive and name in self._lost:
+            self._lost.discard(name)
+            log.warning("plant: %s back at %d ms", name, now_ms)
+        return self._latest.get(name) if alive else None
+
+    def bus_inputs(self, now_ms: int) -> BusInputs:
+        """The command messages valid at ``now_ms`` (lost ones as ``None``)."""
+        return BusInputs(
+            tsc1=self._valid("TSC1", now_ms),
+            mg1_cmd=self._valid("MG1_CMD", now_ms),
+            clu_cmd=self._valid("CLU_CMD", now_ms),
+            sac_cmd=self._valid("SAC_CMD", now_ms),
+            bench_ctrl=self._valid("BENCH_CTRL", now_ms),
+        )
+
+    # -------------------------------------------------------------------- step
+    def step(self, tick: int) -> list[can.Message]:
+        if tick > 0:
+            self._commands = commands_from_bus(self.bus_inputs(tick), self.reference_torque_nm)
+            self.plant.advance(self._commands, TICK_S)
+        self._tick = tick
+        m = self.plant.measurements()
+        return [self.pack(name, self._signals(name, m)) for name in self.schedule.due(tick)]
+
+    @property
+    def finished(self) -> bool:
+        if self._end_requested:
+            return True
+        return self.max_ticks is not None and self._tick + 1 >= self.max_ticks
+
+    # ---------------------------------------------------------------- frames
+    def _signals(self, name: str, m: PlantMeasurements) -> dict[str, float]:
+        builder = _BUILDERS[name]
+        return builder(self, m)
+
+    def _eec1(self, m: PlantMeasurements) -> dict[str, float]:
+        ref = self.reference_torque_nm
+        actual, actual_frac = split_percent(m.engine_torque_nm, ref)
+        tsc1_active = "TSC1" not in self._lost and "TSC1" in self._latest
+        c = self._commands
+        demand = c.engine_torque_request_nm if tsc1_active else c.driver_demand_torque_nm
+        return {
+            "EngTorqueMode": _EEC1_TORQUE_MODE_TRANSMISSION
+            if tsc1_active
+            else _EEC1_TORQUE_MODE_PEDAL,
+            "ActlEngPrcntTorqueHighRes": actual_frac,
+            "DriversDemandEngPercentTorque": round(m.engine_driver_demand_torque_nm / ref * 100),
+            "ActualEngPercentTorque": actual,
+            "EngSpeed": max(m.engine_speed_rpm, 0.0),
+            "SrcAddrssOfCtrllngDvcForEngCtrl": self._controller_sa
+            if tsc1_active
+            else _NO_CONTROLLER,
+            "EngStarterMode": 0,
+            "EngDemandPercentTorque": round(demand / ref * 100),
+        }
+
+    def _mg1_stat(self, m: PlantMeasurements) -> dict[str, float]:
+        if "MG1_CMD" in self._lost:
+            state = _MG1_STATE_FAULT
+        elif self._commands.em_mode is EmMode.OFF:
+            state = _MG1_STATE_READY
+        else:
+            state = _MG1_STATE_ACTIVE
+        return {
+            "Mg1Speed": m.em_speed_rpm,
+            "Mg1TorqueActual": m.em_torque_nm,
+            "Mg1DcVoltage": m.em_dc_voltage_v,
+            "Mg1DcCurrent": m.em_dc_current_a,
+            "Mg1State": state,
+        }
+
+    @staticmethod
+    def _clu_stat(m: PlantMeasurements) -> dict[str, float]:
+        return {
+            "CluCapacityActual": m.clutch_torque_capacity_nm,
+            "CluForceActual": m.clutch_normal_force_n,
+            "CluState": int(m.clutch_state),
+        }
+
+    @staticmethod
+    def _emt_sens1(m: PlantMeasurements) -> dict[str, float]:
+        return {
+            "SacMotorAngle": m.shift_motor_angle_rad,
+            "SacMotorSpeed": m.shift_motor_speed_rad_s,
+            "SacMotorCurrent": m.shift_motor_current_a,
+        }
+
+    @staticmethod
+    def _emt_sens2(m: PlantMeasurements) -> dict[str, float]:
+        if m.gear_state is GearState.BUTTING:
+            gear = _GEAR_BUTTING
+        elif m.gear_state is GearState.ENGAGED:
+            gear = m.engaged_gear
+        elif m.selected_rail == 0:
+            gear = _GEAR_IN_TRANSIT  # the shift finger is changing rail
+        else:
+            gear = 0
+        return {
+            "InputShaftSpeed": m.gearbox_input_speed_rpm,
+            "OutputShaftSpeed": m.gearbox_output_speed_rpm,
+            "SleevePosition": m.sleeve_position_mm,
+            "EngagedGear": gear,
+        }
+
+    @staticmethod
+    def _lmc_stat(m: PlantMeasurements) -> dict[str, float]:
+        return {
+            "LoadMotorSpeed": m.load_motor_speed_rpm,
+            "LoadTorque": m.load_torque_nm,
+            "VehicleSpeed": m.vehicle_speed_m_s * 3.6,
+        }
+
+    @staticmethod
+    def _bms_stat(m: PlantMeasurements) -> dict[str, float]:
+        return {
+            "BatterySoc": m.battery_soc * 100.0,
+            "BatteryVoltage": m.battery_voltage_v,
+            "BatteryCurrent": m.battery_current_a,
+            "BatteryChargePowerLimit": m.battery_charge_limit_w / 1e3,
+            "BatteryDischargePowerLimit": m.battery_discharge_limit_w / 1e3,
+        }
+
+    @staticmethod
+    def _daq(m: PlantMeasurements) -> dict[str, float]:
+        return {
+            "VehicleAccel": m.vehicle_acceleration_m_s2,
+            "ClutchSlipSpeed": m.clutch_slip_speed_rpm,
+            "ClutchTorque": m.clutch_torque_nm,
+        }
+
+
+_BUILDERS = {
+    "EEC1": PlantNode._eec1,
+    "MG1_STAT": PlantNode._mg1_stat,
+    "CLU_STAT": lambda node, m: PlantNode._clu_stat(m),
+    "EMT_SENS1": lambda node, m: PlantNode._emt_sens1(m),
+    "EMT_SENS2": lambda node, m: PlantNode._emt_sens2(m),
+    "LMC_STAT": lambda node, m: PlantNode._lmc_stat(m),
+    "BMS_STAT": lambda node, m: PlantNode._bms_stat(m),
+    "DAQ": lambda node, m: PlantNode._daq(m),
+}
+
+__all__ = [
+    "CONSUMES",
+    "IDENTITIES",
+    "BusInputs",
+    "PlantNode",
+    "commands_from_bus",
+    "percent_torque_nm",
+    "split_percent",
+]

@@ -1,0 +1,131 @@
+"""The plant node on the bus contract: signal mapping, command fallbacks."""
+
+from __future__ import annotations
+
+import can
+import pytest
+
+from dbc import database
+from dbc.codec import Decoded, Parser
+from dbc.runtime import CanNode, run_inproc
+from plant_node.clutch import ClutchMode
+from plant_node.electric_machine import EmMode
+from plant_node.engine import EngineOverrideMode
+from plant_node.node import (
+    BusInputs,
+    PlantNode,
+    commands_from_bus,
+    percent_torque_nm,
+    split_percent,
+)
+
+CONTRACT = database.load()
+REF = 2500.0  # Nm, EngReferenceTorque of the DBC
+
+
+def test_reference_torque_from_the_dbc() -> None:
+    assert CONTRACT.reference_torque_nm() == REF
+
+
+@pytest.mark.parametrize(
+    ("torque", "whole", "frac"),
+    [
+        (1000.0, 40.0, 0.0),  # 40 %
+        (1003.125, 40.0, 0.125),  # 40.125 %
+        (2500.0, 100.0, 0.0),
+        (-10.0, -1.0, 0.625),  # -0.4 % -> -0.375 %: the fraction is always added
+        (0.0, 0.0, 0.0),
+    ],
+)
+def test_j1939_percent_torque_split(torque: float, whole: float, frac: float) -> None:
+    assert split_percent(torque, REF) == (whole, frac)
+    assert percent_torque_nm(whole, frac, REF) == pytest.approx(torque, abs=REF * 0.00125 / 2)
+
+
+def test_lost_commands_fall_back_to_the_ecu_safe_state() -> None:
+    commands = commands_from_bus(BusInputs(None, None, None, None, None), REF)
+    assert commands.engine_override_mode is EngineOverrideMode.NONE
+    assert commands.driver_demand_torque_nm == 0.0
+    assert commands.em_mode is EmMode.OFF and commands.em_torque_request_nm == 0.0
+    assert commands.clutch_mode is ClutchMode.FORCE and commands.clutch_force_request_n == 0.0
+    assert not commands.shift_actuator_enable and commands.shift_motor_voltage_v == 0.0
+
+
+def test_bus_commands_map_to_physical_commands() -> None:
+    commands = commands_from_bus(
+        BusInputs(
+            tsc1={
+                "EngOverrideCtrlMode": 2,
+                "EngRqedTorque_TorqueLimit": 40.0,
+                "EngRqedTorqueFrac": 0.125,
+                "EngRqedSpeed_SpeedLimit": 1200.0,
+            },
+            mg1_cmd={"Mg1Mode": 1, "Mg1TorqueReq": -150.5, "Mg1SpeedReq": 0.0},
+            clu_cmd={"CluMode": 2, "CluForceReq": 0.0, "CluCapacityReq": 800.0},
+            sac_cmd={"SacMotorVoltage": -12.0, "SacEnable": 1, "SacRailSelect": 1},
+            bench_ctrl={"PedalPosition": 50.0},
+        ),
+        REF,
+    )
+    assert commands.engine_override_mode is EngineOverrideMode.TORQUE
+    assert commands.engine_torque_request_nm == pytest.approx(1003.125)
+    assert commands.driver_demand_torque_nm == pytest.approx(1250.0)
+    assert (commands.em_mode, commands.em_torque_request_nm) == (EmMode.TORQUE, -150.5)
+    assert commands.clutch_mode is ClutchMode.CAPACITY
+    assert commands.clutch_capacity_request_nm == 800.0
+    assert commands.shift_motor_voltage_v == -12.0 and commands.shift_actuator_enable
+    assert commands.shift_rail == 2  # SacRailSelect 1 = Rail3_4 = rail 2
+
+
+class FakeTcu(CanNode):
+    """Sends an EM torque request until ``stop_at``, then goes quiet."""
+
+    def __init__(self, stop_at: int) -> None:
+        super().__init__(CONTRACT, ["TCU"], ["MG1_STAT", "EEC1", "EMT_SENS2"])
+        self.stop_at = stop_at
+        self.heard: dict[str, list[tuple[int, dict[str, float]]]] = {}
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        self.heard.setdefault(frame.name, []).append((now_ms, frame.signals))
+
+    def step(self, tick: int) -> list[can.Message]:
+        if tick >= self.stop_at or tick % 5:
+            return []
+        return [self.pack("MG1_CMD", {"Mg1Mode": 1, "Mg1TorqueReq": 200.0, "Mg1SpeedReq": 0.0})]
+
+
+def test_em_command_timeout_turns_the_inverter_off_and_reports_it() -> None:
+    plant = PlantNode(CONTRACT, max_ticks=400)
+    tcu = FakeTcu(stop_at=200)
+    run_inproc(CONTRACT, plant, [(tcu, 1)])
+    stat = dict(tcu.heard["MG1_STAT"])
+    assert stat[149]["Mg1TorqueActual"] == pytest.approx(200.0, abs=1.0)  # follows the request
+    assert stat[149]["Mg1State"] == 2  # Active
+    # MG1_CMD cycle 5 ms -> timeout 15 ms after the last frame (tick 195)
+    last = stat[max(stat)]  # the frame of tick 395
+    assert last["Mg1State"] == 3  # Fault (lost at 211 ms)
+    assert abs(last["Mg1TorqueActual"]) < 1.0  # inverter off
+    assert plant.command_losses["MG1_CMD"] == 1
+    assert plant.parser.rejected_total == 0
+
+
+def test_reported_values_decode_to_the_plant_state() -> None:
+    plant = PlantNode(CONTRACT, max_ticks=50)
+    listener = FakeTcu(stop_at=0)
+    run_inproc(CONTRACT, plant, [(listener, 1)])
+    m = plant.plant.measurements()
+    _, eec1 = listener.heard["EEC1"][-1]
+    assert eec1["EngSpeed"] == pytest.approx(m.engine_speed_rpm, abs=5.0)  # 10 ms old frame
+    _, sens2 = listener.heard["EMT_SENS2"][-1]
+    assert sens2["EngagedGear"] == m.engaged_gear == 4
+    assert listener.parser.rejected_total == 0
+
+
+def test_plant_ignores_a_tc1_spoofed_mg1_cmd_from_the_bench() -> None:
+    parser = Parser(CONTRACT, ["MG1_CMD"], own_nodes=["PLANT"])
+    from dbc.codec import Packer
+
+    frame = Packer(CONTRACT, "BENCH").pack(
+        "MG1_CMD", {"Mg1Mode": 1, "Mg1TorqueReq": 500.0, "Mg1SpeedReq": 0.0}
+    )
+    assert parser.parse(frame, 0) is None  # only the TCU may command the EM
