@@ -1,0 +1,109 @@
+"""From a decoded run log to the metrics of DESIGN.md section 8."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.logread import RunLog
+from bench.metrics import (
+    PhaseRecord,
+    ShiftMetrics,
+    jerk,
+    shift_marks,
+    shift_metrics,
+)
+from dbc.database import Contract
+
+DAQ_RATE_HZ = 1000.0  # DAQ cycle time 1 ms (DBC)
+#: messages a run's analysis and plots read from the log
+ANALYSIS_MESSAGES = (
+    "TCU_STAT",
+    "DAQ",
+    "EEC1",
+    "MG1_STAT",
+    "CLU_STAT",
+    "EMT_SENS1",
+    "EMT_SENS2",
+    "LMC_STAT",
+    "ETC2",
+    "TSC1",
+    "MG1_CMD",
+    "SAC_CMD",
+)
+
+
+@dataclass(frozen=True)
+class DaqTrace:
+    """The DAQ stream on a uniform 1 ms grid, with the filtered jerk."""
+
+    t_s: np.ndarray
+    accel_m_s2: np.ndarray
+    slip_rpm: np.ndarray
+    clutch_torque_nm: np.ndarray
+    jerk_m_s3: np.ndarray
+    missing_samples: int
+
+
+def daq_trace(log: RunLog) -> DaqTrace:
+    """Resample DAQ onto its 1 ms grid (a lost frame is interpolated and counted)."""
+    daq = log.get("DAQ")
+    if len(daq) < 16:
+        empty = np.zeros(0)
+        return DaqTrace(empty, empty, empty, empty, empty, 0)
+    t = np.round(daq.t_s * DAQ_RATE_HZ) / DAQ_RATE_HZ
+    grid = np.arange(t[0], t[-1] + 0.5 / DAQ_RATE_HZ, 1.0 / DAQ_RATE_HZ)
+    missing = int(grid.size - np.unique(t).size)
+
+    def on_grid(values: np.ndarray) -> np.ndarray:
+        return np.interp(grid, t, values)
+
+    accel = on_grid(daq["VehicleAccel"])
+    return DaqTrace(
+        t_s=grid,
+        accel_m_s2=accel,
+        slip_rpm=on_grid(daq["ClutchSlipSpeed"]),
+        clutch_torque_nm=on_grid(daq["ClutchTorque"]),
+        jerk_m_s3=jerk(accel, DAQ_RATE_HZ),
+        missing_samples=missing,
+    )
+
+
+def fail_reason_names(contract: Contract) -> list[str]:
+    """TCU_STAT TcuFailReason value names, indexed by value (from the DBC)."""
+    choices = contract.message("TCU_STAT").message.get_signal_by_name("TcuFailReason").choices
+    if not choices:
+        return []
+    names = [""] * (max(int(k) for k in choices) + 1)
+    for value, name in choices.items():
+        names[int(value)] = str(name)
+    return names
+
+
+def phase_records(log: RunLog) -> list[PhaseRecord]:
+    """TCU_STAT frames in time order."""
+    stat = log.get("TCU_STAT")
+    return [
+        PhaseRecord(
+            t_ms=round(float(t) * 1000),
+            phase=int(stat["TcuPhase"][i]),
+            shift_number=int(stat["TcuShiftNumber"][i]),
+            source_gear=int(stat["TcuSourceGear"][i]),
+            target_gear=int(stat["TcuTargetGear"][i]),
+            fail_reason=int(stat["TcuFailReason"][i]),
+        )
+        for i, t in enumerate(stat.t_s)
+    ]
+
+
+def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> list[ShiftMetrics]:
+    """Metrics of every shift in the log."""
+    trace = trace or daq_trace(log)
+    names = fail_reason_names(contract)
+    return [
+        shift_metrics(
+            marks, trace.t_s, trace.jerk_m_s3, trace.clutch_torque_nm, trace.slip_rpm, names
+        )
+        for marks in shift_marks(phase_records(log))
+    ]

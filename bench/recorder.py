@@ -1,0 +1,67 @@
+"""The bench's recorder: every frame of a run to a standard log.
+
+Logs are Vector BLF, written by python-can's :class:`can.BLFWriter` (readable
+by python-can's ``LogReader``, cantools' ``decode`` over the logger's text
+output, and Vector tools). The writer compresses and writes in containers as
+it goes, so a run that is killed leaves every frame but the last container;
+:meth:`Recorder.close` (called on the normal end, on SIGINT and on SIGTERM)
+flushes the rest.
+
+Timestamps are the simulated time of the tick a frame belongs to, in seconds.
+In lockstep and inproc, a participant receives the plant's frames of tick
+``k`` while it is still at ``k - 1`` (they precede SIM_SYNC(k)); those are
+stamped ``k``: frames from any node that is not a lockstep participant (not a
+sender of SIM_ACK in the DBC) get ``now + 1 ms``. In realtime, the wall time
+since the start.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import can
+
+from dbc.database import Contract
+
+
+class Recorder:
+    """Writes frames to ``path`` (``.blf`` or ``.asc``, by suffix).
+
+    :param contract: to tell lockstep participants' frames from the master's.
+    :param realtime: stamp with the given time as is (wall-clock runs).
+    """
+
+    def __init__(self, path: Path, contract: Contract, realtime: bool = False) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.path = path
+        self._writer = can.Logger(str(path))
+        participants = contract.message("SIM_ACK").senders
+        self._participant_addresses = frozenset(contract.node_address[n] for n in participants)
+        self.realtime = realtime
+        self.frames = 0
+        self.closed = False
+
+    def record(self, msg: can.Message, now_ms: int) -> None:
+        """Log ``msg``, heard (or sent) at tick ``now_ms``."""
+        if self.closed:
+            return
+        tick = now_ms
+        if not self.realtime and msg.arbitration_id & 0xFF not in self._participant_addresses:
+            tick += 1  # the master's frames of tick k arrive before SIM_SYNC(k)
+        copy = can.Message(
+            timestamp=tick / 1000.0,
+            arbitration_id=msg.arbitration_id,
+            is_extended_id=msg.is_extended_id,
+            dlc=msg.dlc,
+            data=msg.data,
+            channel=0,
+            check=False,
+        )
+        self._writer.on_message_received(copy)
+        self.frames += 1
+
+    def close(self) -> None:
+        """Flush and close the log (idempotent)."""
+        if not self.closed:
+            self.closed = True
+            self._writer.stop()
