@@ -1,0 +1,339 @@
+"""Scenarios of DESIGN.md section 7 as small pure state machines.
+
+A scenario says how the plant starts (``plant-node --set`` settings) and, every
+50 ms bench tick, turns what the bench sees on the bus
+(:class:`Observation`) into what it commands (:class:`BenchCommand`: BENCH_CTRL,
+TC1, LMC_CMD). No I/O, time passed in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+RUN_STOP, RUN_RUN, RUN_END = 0, 1, 2  # BENCH_CTRL BenchRunState
+MODE_EV, MODE_HYBRID, MODE_ENGINE = 0, 1, 2  # BENCH_CTRL DriveModeReq
+PHASE_IDLE = 0  # TCU_STAT TcuPhase
+SETTLE_MS = 500  # ms of steady driving recorded after the last shift
+
+
+class ScenarioError(ValueError):
+    """Unknown scenario or override (one-line message)."""
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the bench reads off the bus (latest values; ``None`` before the first frame)."""
+
+    t_ms: int
+    current_gear: int | None = None  # ETC2
+    tcu_phase: int | None = None  # TCU_STAT
+    shift_number: int = 0
+    fail_reason: int = 0
+    input_speed_rpm: float | None = None  # EMT_SENS2
+    vehicle_speed_kmh: float | None = None  # LMC_STAT
+
+
+@dataclass(frozen=True)
+class BenchCommand:
+    """What the bench sends: BENCH_CTRL, TC1 and LMC_CMD content."""
+
+    run_state: int = RUN_RUN
+    drive_mode: int = MODE_EV
+    pedal_pct: float = 0.0
+    driver_torque_nm: float = 0.0  # at the gearbox input
+    requested_gear: int = 0  # TC1 TransRequestedGear: the gear wanted (0 = neutral)
+    mass_kg: float = 25_000.0
+    grade_deg: float = 0.0
+    extra_load_nm: float = 0.0
+
+
+@dataclass(frozen=True)
+class Settings:
+    """Scenario settings a user may override with ``--set KEY=VALUE``."""
+
+    mass_kg: float = 25_000.0
+    grade_deg: float = 0.0
+    actuator_scale: float = 1.0
+    shift_noise_std_n: float = 0.0
+    seed: int = 0
+    torque_demand_nm: float = 800.0  # driver's demand at the gearbox input
+    timeout_s: float = 30.0  # a scenario that does not end by then is cut
+
+    @classmethod
+    def from_overrides(cls, base: Settings, overrides: Mapping[str, str]) -> Settings:
+        """Apply ``KEY=VALUE`` strings.
+
+        :raises ScenarioError: a one-line message listing the valid keys.
+        """
+        valid = {f.name: f.type for f in dataclasses.fields(cls)}
+        values: dict[str, float | int] = {}
+        for key, text in overrides.items():
+            if key not in valid:
+                raise ScenarioError(f"unknown setting {key!r}; valid: {', '.join(sorted(valid))}")
+            try:
+                values[key] = int(text) if valid[key] in (int, "int") else float(text)
+            except ValueError:
+                raise ScenarioError(
+                    f"bad value {text!r} for {key}; valid: {', '.join(sorted(valid))}"
+                ) from None
+        return dataclasses.replace(base, **values)  # type: ignore[arg-type]
+
+
+class Scenario:
+    """Base: constant commands, ended by :meth:`update` returning ``RUN_END``."""
+
+    name = "base"
+    description = ""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+        self.done_at: int | None = None
+
+    def plant_settings(self) -> dict[str, str]:
+        """``plant-node --set`` settings of the initial state."""
+        s = self.settings
+        return {
+            "mass_kg": f"{s.mass_kg:g}",
+            "grade_deg": f"{s.grade_deg:g}",
+            "actuator_scale": f"{s.actuator_scale:g}",
+            "shift_noise_std_n": f"{s.shift_noise_std_n:g}",
+            "seed": str(s.seed),
+        }
+
+    def _command(self, **changes: float | int) -> BenchCommand:
+        s = self.settings
+        base = BenchCommand(mass_kg=s.mass_kg, grade_deg=s.grade_deg)
+        return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+    def update(self, obs: Observation) -> BenchCommand:
+        raise NotImplementedError
+
+    def _end_after_settle(self, obs: Observation, finished: bool) -> bool:
+        if finished and self.done_at is None:
+            self.done_at = obs.t_ms
+        return self.done_at is not None and obs.t_ms - self.done_at >= SETTLE_MS
+
+
+class SingleShift(Scenario):
+    """One shift (simulation conditions 1 and 2): drive in ``start_gear``, request
+    ``target_gear`` at ``request_ms``, end once the TCU is back to idle in it."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        start_gear: int,
+        target_gear: int,
+        speed_kmh: float,
+        engine_on: bool,
+        mode_before: int,
+        mode_after: int,
+        request_ms: int = 500,
+    ) -> None:
+        super().__init__(settings)
+        self.start_gear, self.target_gear = start_gear, target_gear
+        self.speed_kmh, self.engine_on = speed_kmh, engine_on
+        self.mode_before, self.mode_after = mode_before, mode_after
+        self.request_ms = request_ms
+
+    def plant_settings(self) -> dict[str, str]:
+        out = super().plant_settings()
+        out.update(
+            gear=str(self.start_gear),
+            vehicle_speed_kmh=f"{self.speed_kmh:g}",
+            engine_on="true" if self.engine_on else "false",
+        )
+        return out
+
+    def update(self, obs: Observation) -> BenchCommand:
+        requested = self.start_gear if obs.t_ms < self.request_ms else self.target_gear
+        mode = self.mode_before if obs.t_ms < self.request_ms else self.mode_after
+        finished = (
+            obs.t_ms >= self.request_ms
+            and obs.current_gear == self.target_gear
+            and obs.tcu_phase == PHASE_IDLE
+            and obs.shift_number > 0
+        )
+        end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
+        return self._command(
+            run_state=RUN_END if end else RUN_RUN,
+            drive_mode=mode,
+            driver_torque_nm=self.settings.torque_demand_nm,
+            requested_gear=requested,
+        )
+
+
+class GearSweep(Scenario):
+    """Shifts through the gears while driving: up from 1 (``bench-accel``) or down
+    from 8 (``bench-decel``), one request whenever the TCU is idle and the input
+    shaft passes the shift point."""
+
+    def __init__(
+        self,
+        settings: Settings,
+        upshift: bool,
+        speed_kmh: float,
+        shift_rpm: float,
+        engine_on: bool,
+        mode_first: int,
+        mode_later: int,
+        hybrid_above_kmh: float,
+        torque_nm: float,
+    ) -> None:
+        super().__init__(settings)
+        self.upshift, self.speed_kmh, self.shift_rpm = upshift, speed_kmh, shift_rpm
+        self.engine_on, self.mode_first, self.mode_later = engine_on, mode_first, mode_later
+        self.hybrid_above_kmh, self.torque_nm = hybrid_above_kmh, torque_nm
+        self.requested = 1 if upshift else 8
+        self.last_gear = 8 if upshift else 1
+
+    def plant_settings(self) -> dict[str, str]:
+        out = super().plant_settings()
+        out.update(
+            gear=str(self.requested),
+            vehicle_speed_kmh=f"{self.speed_kmh:g}",
+            engine_on="true" if self.engine_on else "false",
+        )
+        return out
+
+    def update(self, obs: Observation) -> BenchCommand:
+        idle = obs.tcu_phase == PHASE_IDLE and obs.current_gear == self.requested
+        speed = obs.input_speed_rpm or 0.0
+        if idle and self.requested != self.last_gear:
+            if self.upshift and speed >= self.shift_rpm:
+                self.requested += 1
+            elif not self.upshift and speed <= self.shift_rpm:
+                self.requested -= 1
+        vehicle = obs.vehicle_speed_kmh or 0.0
+        mode = self.mode_later if vehicle >= self.hybrid_above_kmh else self.mode_first
+        if not self.upshift:
+            mode = self.mode_later
+        finished = obs.current_gear == self.last_gear and obs.tcu_phase == PHASE_IDLE
+        end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
+        return self._command(
+            run_state=RUN_END if end else RUN_RUN,
+            drive_mode=mode,
+            driver_torque_nm=self.torque_nm,
+            requested_gear=self.requested,
+        )
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A named scenario: defaults and a factory."""
+
+    name: str
+    description: str
+    defaults: Settings
+    build: Callable[[Settings], Scenario]
+    parts: tuple[str, ...] = field(default_factory=tuple)  # for composite scenarios
+
+
+def _sim1(s: Settings) -> Scenario:
+    # condition 1: 4 -> 5, the EM starts the engine through the clutch during the shift
+    return SingleShift(
+        s, 4, 5, speed_kmh=30.0, engine_on=False, mode_before=MODE_EV, mode_after=MODE_HYBRID
+    )
+
+
+def _sim2(s: Settings) -> Scenario:
+    # condition 2: climbing, engine running, hybrid mode
+    return SingleShift(
+        s, 4, 5, speed_kmh=25.0, engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID
+    )
+
+
+def _accel(s: Settings) -> Scenario:
+    return GearSweep(
+        s,
+        upshift=True,
+        speed_kmh=0.0,
+        shift_rpm=1500.0,
+        engine_on=False,
+        mode_first=MODE_EV,
+        mode_later=MODE_HYBRID,
+        hybrid_above_kmh=15.0,
+        torque_nm=s.torque_demand_nm,
+    )
+
+
+def _decel(s: Settings) -> Scenario:
+    return GearSweep(
+        s,
+        upshift=False,
+        speed_kmh=80.0,
+        shift_rpm=900.0,
+        engine_on=True,
+        mode_first=MODE_HYBRID,
+        mode_later=MODE_HYBRID,
+        hybrid_above_kmh=0.0,
+        torque_nm=-s.torque_demand_nm,
+    )
+
+
+SCENARIOS: dict[str, ScenarioSpec] = {
+    spec.name: spec
+    for spec in (
+        ScenarioSpec(
+            "sim1",
+            "4->5 upshift, flat, 25 t, engine started through the clutch "
+            "during the shift (condition 1, Table 3)",
+            Settings(),
+            _sim1,
+        ),
+        ScenarioSpec(
+            "sim2-heavy",
+            "4->5 upshift climbing 5 deg, 25 t (condition 2)",
+            Settings(grade_deg=5.0, torque_demand_nm=1500.0),
+            _sim2,
+        ),
+        ScenarioSpec(
+            "sim2-light",
+            "4->5 upshift climbing 5 deg, 9.2 t (condition 2)",
+            Settings(mass_kg=9_200.0, grade_deg=5.0, torque_demand_nm=1000.0),
+            _sim2,
+        ),
+        ScenarioSpec(
+            "bench-accel",
+            "EV launch, hybrid at speed, upshifts 1->8 (Tables 4-6)",
+            Settings(torque_demand_nm=1200.0, timeout_s=120.0),
+            _accel,
+        ),
+        ScenarioSpec(
+            "bench-decel",
+            "downshifts 8->1 while decelerating (Fig. 18)",
+            Settings(torque_demand_nm=600.0, timeout_s=120.0),
+            _decel,
+        ),
+    )
+}
+COMPOSITES = {"bench": ("bench-accel", "bench-decel")}
+
+
+def expand(names: list[str]) -> list[str]:
+    """Scenario names with composites expanded, in order, without repeats.
+
+    :raises ScenarioError: for an unknown name (the message lists the valid ones).
+    """
+    out: list[str] = []
+    for name in names:
+        parts = COMPOSITES.get(name, (name,))
+        for part in parts:
+            if part not in SCENARIOS:
+                valid = ", ".join([*SCENARIOS, *COMPOSITES])
+                raise ScenarioError(f"unknown scenario {name!r}; valid: {valid}")
+            if part not in out:
+                out.append(part)
+    return out
+
+
+def build(name: str, overrides: Mapping[str, str]) -> Scenario:
+    """The scenario ``name`` with ``--set`` overrides applied.
+
+    :raises ScenarioError: unknown scenario or setting.
+    """
+    spec = SCENARIOS.get(name)
+    if spec is None:
+        raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
+    return spec.build(Settings.from_overrides(spec.defaults, overrides))
