@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 from collections.abc import Sequence
@@ -27,46 +28,114 @@ def _cmd_busload(args: argparse.Namespace) -> int:
     return 0
 
 
+def _parse_sets(items: list[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ValueError(f"--set needs KEY=VALUE, got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    """Until the bench controller exists (issue 6) ``bench run`` runs the runtime
-    demo: the full DBC schedule between three stand-in processes in lockstep."""
-    from bench.processes import ChildSet
-    from dbc.transport import private_udp_endpoint
+    """The main job: scenarios x strategies, logs, metrics.json, report."""
+    from tcu.node import AVAILABLE_STRATEGIES
+    from tqdm import tqdm
 
-    ticks = int(args.seconds * 1000)
-    print(
-        f"bench run: the shift bench is not built yet; running the runtime demo instead "
-        f"({ticks} ticks of the full DBC schedule, plant + TCU + bench stand-ins)"
-    )
-    if args.transport == "inproc":
-        from dbc.demo import main as demo_main
+    from bench import scenarios
+    from bench.report import build_markdown, ratios, sweep_table, table3, write_report
+    from bench.run import RunError, run_one
+    from dbc.runtime import StopFlag
 
-        return demo_main(["--role", "all", "--ticks", str(ticks)])
-    group, port = private_udp_endpoint()
-    out = Path(args.out or f"runs/{time.strftime('%Y%m%d-%H%M%S')}")
-    common = [
-        "--ticks",
-        str(ticks),
-        "--interface",
-        "udp_multicast",
-        "--channel",
-        group,
-        "--port",
-        str(port),
-    ]
-    with ChildSet(out / "logs") as children:
-        for role in ("tcu", "bench", "plant"):
-            children.spawn(role, [sys.executable, "-m", "dbc.demo", "--role", role, *common])
-        finished = children.wait(timeout_s=max(60.0, args.seconds * 20))
-        dead = children.first_dead()
-        if not finished or dead is not None:
-            culprit = dead or next(c for c in children.children if c.returncode() is None)
-            print(f"bench run: {culprit.name} failed: {culprit.last_error_line()}", file=sys.stderr)
-            return 1
-    for role in ("plant", "tcu", "bench"):
-        print((out / "logs" / f"{role}.log").read_text().strip())
-    print(f"logs under {out}/logs")
-    return 0
+    try:
+        overrides = _parse_sets(args.set)
+        names = scenarios.expand(args.scenario or ["bench"])
+        built = {name: scenarios.build(name, overrides) for name in names}
+    except (ValueError, scenarios.ScenarioError) as exc:
+        print(f"bench run: {exc}", file=sys.stderr)
+        return 2
+    strategies = list(AVAILABLE_STRATEGIES) if args.strategy == "all" else [args.strategy]
+    missing = [s for s in strategies if s not in AVAILABLE_STRATEGIES]
+    if missing:
+        print(
+            f"bench run: strategy {missing[0]} is not built yet; available: "
+            f"{', '.join(AVAILABLE_STRATEGIES)}",
+            file=sys.stderr,
+        )
+        return 2
+    if args.strategy == "all" and len(AVAILABLE_STRATEGIES) < 3:
+        print(
+            "bench run: note: strategy imsr is not built yet (issue 5); running "
+            + ", ".join(AVAILABLE_STRATEGIES),
+            file=sys.stderr,
+        )
+    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
+    out.mkdir(parents=True, exist_ok=True)
+    if not args.out:
+        latest = out.parent / "latest"
+        if latest.is_symlink() or latest.exists():
+            latest.unlink()
+        latest.symlink_to(out.name)
+    stop = StopFlag().install()
+    metrics: dict[str, object] = {"version": 1, "runs": []}
+    runs: list[dict[str, object]] = metrics["runs"]  # type: ignore[assignment]
+    status = 0
+    jobs = [(name, strategy) for name in names for strategy in strategies]
+    try:
+        with tqdm(
+            jobs,
+            desc="bench run",
+            unit="run",
+            file=sys.stderr,
+            disable=not sys.stderr.isatty() and not args.progress,
+        ) as bar:
+            for name, strategy in bar:
+                if stop:
+                    break
+                bar.set_postfix_str(f"{name} {strategy}")
+                scenario = scenarios.build(name, overrides)
+                try:
+                    result = run_one(
+                        name,
+                        scenario,
+                        strategy,
+                        args.transport,
+                        args.clock,
+                        out,
+                        overrides,
+                        channel=args.channel,
+                        stop=stop,
+                    )
+                except RunError as exc:
+                    print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
+                    status = 1
+                    break
+                runs.append(result.as_json())
+                (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+                if result.error:
+                    print(f"bench run: {name} {strategy}: {result.error}", file=sys.stderr)
+                    status = 1
+                    break
+    finally:
+        stop.restore()
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    del built
+    report = write_report(out, plots=not args.no_plots)
+    for block in (
+        table3(runs),
+        *(sweep_table(runs, "bench-accel", s, None) for s in strategies),
+        ratios(runs) if runs else [],
+    ):
+        if block:
+            print("\n".join(block))
+            print()
+    print(f"results: {out}/metrics.json, {report}, logs under {out}/logs")
+    if stop:
+        print("bench run: interrupted; metrics written for what ran", file=sys.stderr)
+        return 130
+    del build_markdown
+    return status
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,6 +178,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "report":
+            from bench.report import write_report
+
+            if not (args.dir / "metrics.json").exists():
+                print(f"bench report: no metrics.json in {args.dir}", file=sys.stderr)
+                return 2
+            print(write_report(args.dir, plots=not args.no_plots))
+            return 0
     except BusLayerError as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2

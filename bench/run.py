@@ -1,0 +1,248 @@
+"""Orchestration of one run: the three nodes, the clock, the log, the metrics.
+
+``inproc``: plant, TCU and bench nodes in this process (:func:`dbc.runtime.run_inproc`).
+``udp`` / ``socketcan``: ``tcu`` and ``plant-node`` are spawned as child
+processes on the run's own bus (a private multicast group and port for udp);
+the bench takes part in lockstep from this process. Children never outlive
+the run (:class:`bench.processes.ChildSet`); a child that dies or goes silent
+ends the run with a one-line reason naming it.
+
+Every frame goes to ``DIR/logs/<scenario>-<strategy>.blf``; the metrics are
+computed from that log only, after the run (also after an interrupted one).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from bench import analysis
+from bench.logread import read_log
+from bench.node import BenchNode
+from bench.processes import ChildSet
+from bench.recorder import Recorder
+from bench.scenarios import Scenario
+from dbc import database
+from dbc.errors import BusLayerError, LockstepError
+from dbc.runtime import LockstepParticipant, RuntimeStats, StopFlag, run_inproc
+from dbc.transport import open_bus, private_udp_endpoint, resolve
+
+TRANSPORTS = ("inproc", "udp", "socketcan")
+CLOCKS = ("lockstep", "realtime")
+
+
+class RunError(Exception):
+    """A run could not be carried out; the message is one line naming the culprit."""
+
+
+@dataclass
+class RunResult:
+    """Everything ``metrics.json`` says of one run."""
+
+    scenario: str
+    strategy: str
+    transport: str
+    clock: str
+    seed: int
+    overrides: dict[str, str]
+    sim_time_s: float
+    wall_time_s: float
+    frames: int
+    e2e_errors: int
+    timeouts: int
+    deadline_misses: int
+    valid: bool
+    shifts: list[dict[str, object]] = field(default_factory=list)
+    actuator: dict[str, float] | None = None
+    log: str = ""
+    interrupted: bool = False
+    error: str | None = None
+
+    def as_json(self) -> dict[str, object]:
+        rtf = self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else None
+        out: dict[str, object] = {
+            "scenario": self.scenario,
+            "strategy": self.strategy,
+            "transport": self.transport,
+            "clock": self.clock,
+            "seed": self.seed,
+            "overrides": self.overrides,
+            "sim_time_s": round(self.sim_time_s, 3),
+            "wall_time_s": round(self.wall_time_s, 3),
+            "rtf": round(rtf, 2) if rtf is not None else None,
+            "frames": self.frames,
+            "e2e_errors": self.e2e_errors,
+            "timeouts": self.timeouts,
+            "deadline_misses": self.deadline_misses,
+            "valid": self.valid,
+            "shifts": self.shifts,
+            "actuator": self.actuator,
+        }
+        if self.interrupted:
+            out["interrupted"] = True
+        if self.error:
+            out["error"] = self.error
+        return out
+
+
+def _node_argv(program: str, args: list[str]) -> list[str]:
+    module = {"tcu": "tcu.cli", "plant-node": "plant_node.cli"}[program]
+    return [sys.executable, "-m", module, *args]
+
+
+def run_one(
+    scenario_name: str,
+    scenario: Scenario,
+    strategy: str,
+    transport: str,
+    clock: str,
+    out_dir: Path,
+    overrides: Mapping[str, str],
+    channel: str | None = None,
+    stop: StopFlag | None = None,
+    on_tick: Callable[[int], None] | None = None,
+    lockstep_timeout_s: float = 2.0,
+) -> RunResult:
+    """Run one scenario with one strategy; write its log; compute its metrics.
+
+    :raises RunError: a node died or went silent, or the bus could not be opened.
+    """
+    from tcu.node import make_tcu_node
+
+    from plant_node.config import PlantConfig
+    from plant_node.node import PlantNode
+
+    contract = database.load()
+    stop = stop or StopFlag()
+    log_path = out_dir / "logs" / f"{scenario_name}-{strategy}.blf"
+    recorder = Recorder(log_path, contract, realtime=clock == "realtime")
+    bench = BenchNode(contract, scenario, recorder)
+    plant_settings = scenario.plant_settings()
+    wall0 = time.perf_counter()
+    error: str | None = None
+    stats: RuntimeStats | None = None
+    timeouts = deadline_misses = 0
+    try:
+        if transport == "inproc":
+            if clock != "lockstep":
+                raise RunError("the inproc transport runs in lockstep only")
+            plant = PlantNode(contract, config=PlantConfig.from_overrides(plant_settings))
+            tcu = make_tcu_node(contract, strategy)
+            all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
+            stats = all_stats["PLANT"]
+            timeouts = sum(tcu.parser.health.timeouts.values())
+        else:
+            stats, timeouts, deadline_misses = _run_processes(
+                contract,
+                scenario,
+                strategy,
+                transport,
+                clock,
+                channel,
+                out_dir,
+                scenario_name,
+                bench,
+                plant_settings,
+                stop,
+                on_tick,
+                lockstep_timeout_s,
+            )
+    except (BusLayerError, LockstepError) as exc:
+        error = str(exc)
+    finally:
+        bench.close()
+    wall = time.perf_counter() - wall0
+    if error is not None and not log_path.exists():
+        raise RunError(error)
+    log = read_log(log_path, contract, analysis.ANALYSIS_MESSAGES)
+    trace = analysis.daq_trace(log)
+    shift_list = [s.as_json() for s in analysis.shifts(log, contract, trace)]
+    e2e = sum(log.rejected.values())
+    sim_time = (stats.ticks if stats else bench.last_tick + 1) / 1000.0
+    interrupted = bool(stop) or (stats.interrupted if stats else False)
+    result = RunResult(
+        scenario=scenario_name,
+        strategy=strategy,
+        transport=transport,
+        clock=clock,
+        seed=scenario.settings.seed,
+        overrides=dict(overrides),
+        sim_time_s=sim_time,
+        wall_time_s=wall,
+        frames=log.frames,
+        e2e_errors=e2e,
+        timeouts=timeouts,
+        deadline_misses=deadline_misses,
+        valid=error is None and not interrupted and deadline_misses == 0,
+        shifts=shift_list,
+        log=str(log_path.relative_to(out_dir)),
+        interrupted=interrupted,
+        error=error,
+    )
+    return result
+
+
+def _run_processes(
+    contract: database.Contract,
+    scenario: Scenario,
+    strategy: str,
+    transport: str,
+    clock: str,
+    channel: str | None,
+    out_dir: Path,
+    scenario_name: str,
+    bench: BenchNode,
+    plant_settings: Mapping[str, str],
+    stop: StopFlag,
+    on_tick: Callable[[int], None] | None,
+    lockstep_timeout_s: float,
+) -> tuple[RuntimeStats, int, int]:
+    if transport == "udp":
+        group, port = private_udp_endpoint()
+        bus_args = ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
+        config = resolve("udp_multicast", group, {"port": port})
+    else:
+        chan = channel or "vcan0"
+        bus_args = ["--interface", "socketcan", "--channel", chan]
+        config = resolve("socketcan", chan)
+    common = [*bus_args, "--clock", clock, "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
+    sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
+    bus = open_bus(config)  # before the children start: the bench hears everything
+    children = ChildSet(out_dir / "logs" / f"{scenario_name}-{strategy}")
+    try:
+        children.spawn("tcu", _node_argv("tcu", ["--strategy", strategy, *common]))
+        children.spawn("plant-node", _node_argv("plant-node", [*sets, *common]))
+        if clock != "lockstep":
+            raise RunError("the bench drives realtime runs only with --attach (not built yet)")
+        participant = LockstepParticipant(
+            contract,
+            bus,
+            bench,
+            bench.period_ms,
+            timeout_s=lockstep_timeout_s,
+            stop=stop,
+            on_tick=on_tick,
+        )
+        try:
+            stats = participant.run()
+        except LockstepError as exc:
+            dead = children.first_dead()
+            if dead is not None:
+                raise LockstepError(
+                    f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
+                ) from None
+            raise LockstepError(str(exc)) from None
+        if not children.wait(timeout_s=10.0):
+            raise RunError("a node did not exit after the end of the run")
+        dead = children.first_dead()
+        if dead is not None:
+            raise LockstepError(
+                f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
+            )
+    finally:
+        children.stop()
+        bus.shutdown()
+    return stats, 0, 0
