@@ -147,21 +147,50 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     run = sub.add_parser("run", help="run scenarios (the main job)")
     run.add_argument(
-        "--transport",
-        choices=["inproc", "udp"],
-        default="udp",
-        help="inproc: one process; udp: three processes on udp_multicast",
+        "--scenario",
+        action="append",
+        metavar="NAME",
+        help="scenario (repeatable): sim1, sim2-heavy, sim2-light, bench-accel, "
+        "bench-decel, bench (default: bench)",
     )
-    run.add_argument("--seconds", type=float, default=2.0, help="simulated seconds (demo)")
-    run.add_argument("--out", help="output folder (default runs/<timestamp>)")
+    run.add_argument("--strategy", choices=["none", "pid", "imsr", "all"], default="all")
+    run.add_argument(
+        "--transport",
+        choices=["inproc", "udp", "socketcan"],
+        default="udp",
+        help="inproc: one process; udp: three processes on udp_multicast "
+        "(default); socketcan: three processes on --channel (default vcan0)",
+    )
+    run.add_argument("--channel", help="socketcan channel (default vcan0)")
+    run.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    run.add_argument("--out", help="output folder (default runs/<timestamp>, and runs/latest)")
+    run.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="scenario setting (repeatable): mass_kg, grade_deg, actuator_scale, "
+        "shift_noise_std_n, seed, torque_demand_nm, timeout_s",
+    )
+    run.add_argument("--no-plots", action="store_true", help="skip the plots")
+    run.add_argument(
+        "--progress",
+        action="store_true",
+        help="show the progress bar even when stderr is not a terminal",
+    )
     busload = sub.add_parser(
         "busload", help="worst-case bus load from the DBC, measured load from a log"
     )
     busload.add_argument("log", nargs="?", type=Path, help="a log readable by can.LogReader")
+    export = sub.add_parser("log-export", help="write a run log as candump .log and .asc")
+    export.add_argument("log", type=Path, help="a log readable by can.LogReader (.blf)")
+    export.add_argument("--out", type=Path, help="folder (default: beside the log)")
+    report = sub.add_parser("report", help="rebuild report.md and plots from a run folder")
+    report.add_argument("dir", type=Path)
+    report.add_argument("--no-plots", action="store_true")
     for name, text in (
         ("identify", "excitation run over the bus -> subspace predictor file"),
         ("tune", "evolutionary tuning of the ESO and PID gains"),
-        ("report", "rebuild report.md and plots from a run folder"),
     ):
         sub.add_parser(name, help=f"{text} (not built yet)")
     return parser
@@ -178,6 +207,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "log-export":
+            from bench.export import export_log
+
+            if not args.log.exists():
+                print(f"bench log-export: no such log {args.log}", file=sys.stderr)
+                return 2
+            for path in export_log(args.log, args.out):
+                print(path)
+            return 0
         if args.command == "report":
             from bench.report import write_report
 
