@@ -11,8 +11,9 @@ Timestamps are the simulated time of the tick a frame belongs to, in seconds.
 In lockstep and inproc, a participant receives the plant's frames of tick
 ``k`` while it is still at ``k - 1`` (they precede SIM_SYNC(k)); those are
 stamped ``k``: frames from any node that is not a lockstep participant (not a
-sender of SIM_ACK in the DBC) get ``now + 1 ms``. In realtime, the wall time
-since the start.
+sender of SIM_ACK in the DBC) get ``now + 1 ms``. Frames heard before the first
+tick (the participants' SIM_ACK Join announcements) are stamped 0. In realtime,
+the wall time since the start.
 """
 
 from __future__ import annotations
@@ -49,7 +50,9 @@ class Recorder:
         if not self.realtime and msg.arbitration_id & 0xFF not in self._participant_addresses:
             tick += 1  # the master's frames of tick k arrive before SIM_SYNC(k)
         copy = can.Message(
-            timestamp=tick / 1000.0,
+            # frames before the first tick (lockstep joins) at 0: BLF keeps its start
+            # time in whole ms and cannot start before the epoch
+            timestamp=max(tick, 0) / 1000.0,
             arbitration_id=msg.arbitration_id,
             is_extended_id=msg.is_extended_id,
             dlc=msg.dlc,

@@ -110,10 +110,9 @@ def run_one(
 
     :raises RunError: a node died or went silent, or the bus could not be opened.
     """
-    from tcu.node import make_tcu_node
-
     from plant_node.config import PlantConfig
     from plant_node.node import PlantNode
+    from tcu.node import make_tcu_node
 
     contract = database.load()
     stop = stop or StopFlag()

@@ -59,6 +59,7 @@ TICK_S = 0.001  # s, the base tick of every schedule
 LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (DESIGN.md 4)
 JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up included)
 JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
+WATCHDOG_S = 0.2  # s: a waiting participant consults its watchdog at least this often
 MASTER_NODE = "PLANT"  # DBC node that sends SIM_SYNC
 
 
@@ -66,7 +67,7 @@ class SimState(enum.IntEnum):
     """SIM_SYNC ``SimState``: what the participants do after this tick."""
 
     RUN = 0
-    END = 1  # last tick: step it, acknowledge, exit cleanly
+    END = 1  # the run is over: every frame of the last tick was acknowledged; exit
     ABORT = 2  # the master failed: exit with an error
 
 
@@ -351,16 +352,10 @@ def run_inproc(
     }
     wall0, cpu0 = time.perf_counter(), time.process_time()
     tick = 0
-    state = SimState.RUN
     try:
         while True:
             out = master.step(tick)
-            if master.finished or (max_ticks is not None and tick + 1 >= max_ticks):
-                state = SimState.END
-            if stop:
-                state = SimState.END
-                stats[master.identities[0]].interrupted = True
-            out.append(master_sim.sync(tick, state))
+            out.append(master_sim.sync(tick, SimState.RUN))
             stats[master.identities[0]].frames_sent += len(out)
             for _, node, _ in sims:
                 stats[node.identities[0]].frames_received += len(out)
@@ -388,7 +383,14 @@ def run_inproc(
             tick += 1
             for s in stats.values():
                 s.ticks = tick
-            if state is not SimState.RUN:
+            if stop:
+                stats[master.identities[0]].interrupted = True
+            if master.finished or stop or (max_ticks is not None and tick >= max_ticks):
+                # every frame of the last tick is out: tell the participants it is over
+                end = master_sim.sync(tick, SimState.END)
+                stats[master.identities[0]].frames_sent += 1
+                for _, node, _ in sims:
+                    node.receive(end, tick - 1)
                 break
     finally:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
@@ -483,20 +485,19 @@ class LockstepMaster:
             while True:
                 for msg in self.node.step(tick):
                     self._send(msg)
-                state = SimState.RUN
-                if self.node.finished or (max_ticks is not None and tick + 1 >= max_ticks):
-                    state = SimState.END
-                if self.stop:
-                    state = SimState.END
-                    self.stats.interrupted = True
-                self._send(self.sim.sync(tick, state))
+                self._send(self.sim.sync(tick, SimState.RUN))
                 self._await_acks(tick)
                 self.stats.ticks += 1
                 self.stats.steps += 1
                 if self.on_tick is not None:
                     self.on_tick(tick)
                 tick += 1
-                if state is not SimState.RUN:
+                if self.stop:
+                    self.stats.interrupted = True
+                if self.node.finished or self.stop or (max_ticks is not None and tick >= max_ticks):
+                    # every participant acknowledged the last tick, so every frame
+                    # of it is out: END tells them the run is over
+                    self._send(self.sim.sync(tick, SimState.END))
                     break
         except LockstepError:
             self.stats.end_state = "error"
@@ -554,10 +555,13 @@ class LockstepParticipant:
         join_timeout_s: float = JOIN_TIMEOUT_S,
         stop: StopFlag | None = None,
         on_tick: Callable[[int], None] | None = None,
+        watchdog: Callable[[], str | None] | None = None,
     ) -> None:
         self.bus = bus
         self.node = node
         self.period_ms = period_ms
+        #: called while waiting and every 100 ticks; a returned reason stops the run
+        self.watchdog = watchdog
         self.timeout_s = timeout_s
         self.join_timeout_s = join_timeout_s
         self.stop = stop or StopFlag()
@@ -605,8 +609,9 @@ class LockstepParticipant:
                             f"{self.timeout_s:g} s after tick {last_tick}: master silent or dead",
                             (self.master_name,),
                         )
-                msg = _recv(self.bus, timeout, self.stats)
+                msg = _recv(self.bus, min(timeout, WATCHDOG_S), self.stats)
                 if msg is None:
+                    self._check_watchdog()
                     continue
                 if msg.arbitration_id & 0xFF in self.own:
                     continue
@@ -630,8 +635,12 @@ class LockstepParticipant:
                         f"lockstep: {self.master_name} aborted the run at tick {tick}",
                         (self.master_name,),
                     )
+                if state is SimState.END:
+                    return self.stats
                 last_tick = tick
                 self.stats.ticks = tick + 1
+                if tick % 100 == 0:
+                    self._check_watchdog()
                 if tick % self.period_ms == 0:
                     for out in self.node.step(tick):
                         self.bus.send(out)
@@ -641,8 +650,6 @@ class LockstepParticipant:
                     self.stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
-                if state is SimState.END:
-                    return self.stats
         except LockstepError:
             if self.stats.end_state == "finished":
                 self.stats.end_state = "error"
@@ -650,6 +657,12 @@ class LockstepParticipant:
         finally:
             self.stats.wall_s = time.perf_counter() - wall0
             self.stats.cpu_s = time.process_time() - cpu0
+
+    def _check_watchdog(self) -> None:
+        if self.watchdog is not None:
+            reason = self.watchdog()
+            if reason is not None:
+                raise LockstepError(reason)
 
 
 # ------------------------------------------------------------------------- realtime

@@ -6,7 +6,9 @@ import argparse
 import sys
 from collections.abc import Sequence
 
+from dbc import database
 from dbc.cli_common import add_bus_arguments
+from dbc.node_main import EXIT_FAILED, run_node
 
 STRATEGIES = ("none", "pid", "imsr")
 
@@ -15,23 +17,48 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tcu",
         description="Transmission control unit: five-phase shift sequencer, torque supervision "
-        "and the shift control strategies none, pid and imsr, on any python-can bus.",
+        "and the shift control strategies none, pid and imsr, on any python-can bus. Under "
+        "--clock lockstep it follows the plant's SIM_SYNC; under --clock realtime it runs on "
+        "the wall clock (HIL, real CAN cards).",
     )
     parser.add_argument(
         "--strategy",
         choices=STRATEGIES,
-        default="imsr",
-        help="shift control strategy (default imsr)",
+        default="pid",
+        help="shift control strategy (default pid; imsr is not built yet)",
     )
     parser.add_argument("--predictor", help="subspace predictor file for imsr (default: shipped)")
+    parser.add_argument(
+        "--command-source",
+        action="append",
+        metavar="NODE",
+        help="DBC node allowed to send TC1 and BENCH_CTRL (repeatable; "
+        "default: the DBC's sender, BENCH)",
+    )
     add_bus_arguments(parser)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    build_parser().parse_args(argv)
-    print("tcu: the TCU node is not built yet (issue 4); only --help works", file=sys.stderr)
-    return 2
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    from tcu.node import AVAILABLE_STRATEGIES, TcuNode
+
+    if args.strategy not in AVAILABLE_STRATEGIES:
+        print(
+            f"tcu: strategy {args.strategy} is not built yet; available: "
+            f"{', '.join(AVAILABLE_STRATEGIES)}",
+            file=sys.stderr,
+        )
+        return EXIT_FAILED
+    contract = database.load()
+    if args.command_source:
+        unknown = [n for n in args.command_source if n not in contract.node_address]
+        if unknown:
+            parser.error(f"unknown node {unknown[0]!r}; valid: {', '.join(contract.node_address)}")
+    node = TcuNode(contract, args.strategy, command_sources=args.command_source)
+    status, _ = run_node("tcu", contract, node, args, master=False)
+    return status
 
 
 if __name__ == "__main__":

@@ -1,0 +1,276 @@
+"""The TCU as a CAN node: the core (:class:`tcu.core.TcuCore`) on the bus.
+
+Consumes EEC1, MG1_STAT, CLU_STAT, EMT_SENS1, EMT_SENS2, LMC_STAT, BMS_STAT
+(plant feedback), TC1 and BENCH_CTRL (the bench's requests, accepted only from
+their configured source addresses: the DBC's senders unless told otherwise);
+sends TSC1, MG1_CMD, CLU_CMD, SAC_CMD, ETC1, ETC2 and TCU_STAT at their cycle
+times, TCU_STAT also at once on every phase change.
+
+Each 1 ms tick: the latest accepted signals and the message health become
+:class:`TcuInputs` (:func:`inputs_from_bus`, pure), the core computes the
+commands, the builders below turn them into frames. A lost feedback group
+clears its validity flag; the core then goes to its safe state.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection, Mapping
+
+import can
+
+from dbc.codec import Decoded, Reject
+from dbc.database import Contract
+from dbc.runtime import CanNode
+from tcu.core import TcuCore, TcuOutputs
+from tcu.params import TcuParams
+from tcu.strategies.base import ClutchState, DriveMode, RunState, TcuInputs
+
+CONSUMES = (
+    "EEC1",
+    "MG1_STAT",
+    "CLU_STAT",
+    "EMT_SENS1",
+    "EMT_SENS2",
+    "LMC_STAT",
+    "BMS_STAT",
+    "TC1",
+    "BENCH_CTRL",
+)
+#: strategies the node can run now (``imsr``: a later issue)
+AVAILABLE_STRATEGIES = ("none", "pid")
+#: feedback groups -> the messages that must be alive for the group to be valid
+GROUPS = {
+    "engine_valid": ("EEC1",),
+    "em_valid": ("MG1_STAT", "BMS_STAT"),
+    "clutch_valid": ("CLU_STAT",),
+    "actuator_valid": ("EMT_SENS1",),
+    "gearbox_valid": ("EMT_SENS2",),
+    "bench_valid": ("TC1", "BENCH_CTRL"),
+}
+FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender) is reported this long
+_TC1_ON = 1  # J1939 2-bit request "on" (inhibit enabled, disengage requested)
+_ETC_ON, _ETC_OFF = 1, 0
+_NO_DEVICE = 0xFF
+
+
+def _gear(value: float) -> int:
+    return round(value)
+
+
+def inputs_from_bus(
+    latest: Mapping[str, Mapping[str, float]],
+    alive: Mapping[str, bool],
+    reference_torque_nm: float,
+    e2e_error: bool = False,
+    foreign_source: bool = False,
+) -> TcuInputs:
+    """Decoded signals and message health -> :class:`TcuInputs` (pure).
+
+    :param latest: the last accepted signals per message (missing: never seen).
+    :param alive: message name -> alive now (message health).
+    """
+
+    def sig(message: str, signal: str, default: float = 0.0) -> float:
+        values = latest.get(message)
+        return default if values is None else float(values[signal])
+
+    valid = {flag: all(alive.get(m, False) for m in messages) for flag, messages in GROUPS.items()}
+    engine_torque = (
+        (sig("EEC1", "ActualEngPercentTorque") + sig("EEC1", "ActlEngPrcntTorqueHighRes"))
+        * reference_torque_nm
+        / 100.0
+    )
+    return TcuInputs(
+        engine_speed_rpm=sig("EEC1", "EngSpeed"),
+        engine_torque_nm=engine_torque,
+        em_speed_rpm=sig("MG1_STAT", "Mg1Speed"),
+        em_torque_nm=sig("MG1_STAT", "Mg1TorqueActual"),
+        clutch_force_n=sig("CLU_STAT", "CluForceActual"),
+        clutch_capacity_nm=sig("CLU_STAT", "CluCapacityActual"),
+        clutch_state=ClutchState(int(sig("CLU_STAT", "CluState"))),
+        shift_motor_angle_rad=sig("EMT_SENS1", "SacMotorAngle"),
+        shift_motor_speed_rad_s=sig("EMT_SENS1", "SacMotorSpeed"),
+        shift_motor_current_a=sig("EMT_SENS1", "SacMotorCurrent"),
+        input_shaft_speed_rpm=sig("EMT_SENS2", "InputShaftSpeed"),
+        output_shaft_speed_rpm=sig("EMT_SENS2", "OutputShaftSpeed"),
+        sleeve_position_mm=sig("EMT_SENS2", "SleevePosition"),
+        gear_code=_gear(sig("EMT_SENS2", "EngagedGear")),
+        vehicle_speed_kmh=sig("LMC_STAT", "VehicleSpeed"),
+        battery_soc_pct=sig("BMS_STAT", "BatterySoc"),
+        battery_charge_limit_w=sig("BMS_STAT", "BatteryChargePowerLimit") * 1e3,
+        battery_discharge_limit_w=sig("BMS_STAT", "BatteryDischargePowerLimit") * 1e3,
+        requested_gear=_gear(sig("TC1", "TransRequestedGear")),
+        shift_inhibit=int(sig("TC1", "TransGearShiftInhibitRequest")) == _TC1_ON,
+        disengage_request=int(sig("TC1", "DisengageDrivelineRequest")) == _TC1_ON,
+        drive_mode_request=DriveMode(int(sig("BENCH_CTRL", "DriveModeReq"))),
+        driver_torque_demand_nm=sig("BENCH_CTRL", "DriverTorqueDemand"),
+        run_state=RunState(int(sig("BENCH_CTRL", "BenchRunState"))),
+        e2e_error=e2e_error,
+        foreign_source=foreign_source,
+        **valid,
+    )
+
+
+def split_percent(torque_nm: float, reference_nm: float) -> tuple[float, float]:
+    """Torque as J1939's (1 % part, 0.125 % part); the fraction is 0..0.875 %."""
+    eighths = round(torque_nm / reference_nm * 100.0 * 8.0)
+    whole, frac = divmod(eighths, 8)
+    return float(whole), frac / 8.0
+
+
+class TcuNode(CanNode):
+    """The TCU node.
+
+    :param strategy: ``none`` or ``pid``.
+    :param command_sources: DBC nodes allowed to send TC1 and BENCH_CTRL (default:
+        the DBC's senders, the bench).
+    :raises ValueError: for a strategy that is not available.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        strategy: str,
+        params: TcuParams | None = None,
+        command_sources: Collection[str] | None = None,
+    ) -> None:
+        if strategy not in AVAILABLE_STRATEGIES:
+            raise ValueError(
+                f"strategy {strategy!r} is not available; "
+                f"available: {', '.join(AVAILABLE_STRATEGIES)}"
+            )
+        allowed = None
+        if command_sources is not None:
+            allowed = {"TC1": list(command_sources), "BENCH_CTRL": list(command_sources)}
+        super().__init__(contract, ["TCU"], CONSUMES, allowed_senders=allowed)
+        self.strategy = strategy
+        self.core = TcuCore(params, strategy)
+        self.reference_torque_nm = contract.reference_torque_nm()
+        self._latest: dict[str, Mapping[str, float]] = {}
+        self._last_rejected = 0
+        self._last_foreign = 0
+        self._e2e_fault_until = -1
+        self._foreign_fault_until = -1
+        self._last_phase_sent: int | None = None
+        self.outputs = TcuOutputs()
+        self._tcu_address = contract.node_address["TCU"]
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        self._latest[frame.name] = frame.signals
+
+    def _node_faults(self, now_ms: int) -> tuple[bool, bool]:
+        rejections = self.parser.rejections
+        foreign = sum(
+            n for (name, reason), n in rejections.items() if reason is Reject.FOREIGN_SOURCE
+        )
+        e2e = sum(
+            n
+            for (name, reason), n in rejections.items()
+            if reason
+            in (
+                Reject.BAD_CHECKSUM,
+                Reject.COUNTER_REPEATED,
+                Reject.COUNTER_SKIPPED,
+                Reject.WRONG_DLC,
+            )
+        )
+        if e2e > self._last_rejected:
+            self._e2e_fault_until = now_ms + FAULT_HOLD_MS
+        if foreign > self._last_foreign:
+            self._foreign_fault_until = now_ms + FAULT_HOLD_MS
+        self._last_rejected, self._last_foreign = e2e, foreign
+        return now_ms <= self._e2e_fault_until, now_ms <= self._foreign_fault_until
+
+    def step(self, tick: int) -> list[can.Message]:
+        health = self.parser.health
+        alive = {name: health.alive(name, tick) for name in CONSUMES}
+        health.check(tick)  # counts timeouts
+        e2e, foreign = self._node_faults(tick)
+        inputs = inputs_from_bus(self._latest, alive, self.reference_torque_nm, e2e, foreign)
+        out = self.core.update(inputs, tick)
+        self.outputs = out
+        due = list(self.schedule.due(tick))
+        if out.phase_changed and "TCU_STAT" not in due:
+            due.append("TCU_STAT")  # on every phase change, at once
+        return [self.pack(name, self._signals(name, out)) for name in due]
+
+    # ------------------------------------------------------------ builders
+    def _signals(self, name: str, o: TcuOutputs) -> dict[str, float]:
+        if name == "TSC1":
+            whole, frac = split_percent(o.engine_torque_request_nm, self.reference_torque_nm)
+            return {
+                "EngOverrideCtrlMode": int(o.engine_override_mode),
+                "EngRqedSpeedCtrlConditions": 0,
+                "OverrideCtrlModePriority": 1,  # high: the transmission's override
+                "EngRqedSpeed_SpeedLimit": max(0.0, o.engine_speed_request_rpm),
+                "EngRqedTorque_TorqueLimit": whole,
+                "TSC1TransRate": 7,  # standard 10 ms
+                "TSC1CtrlPurpose": 31,  # temporary powertrain control
+                "EngRqedTorqueFrac": frac,
+            }
+        if name == "MG1_CMD":
+            return {
+                "Mg1Mode": int(o.em_mode),
+                "Mg1TorqueReq": o.em_torque_request_nm,
+                "Mg1SpeedReq": o.em_speed_request_rpm,
+            }
+        if name == "CLU_CMD":
+            return {
+                "CluMode": int(o.clutch_mode),
+                "CluForceReq": o.clutch_force_request_n,
+                "CluCapacityReq": o.clutch_capacity_request_nm,
+            }
+        if name == "SAC_CMD":
+            return {
+                "SacMotorVoltage": o.shift_motor_voltage_v,
+                "SacEnable": 1 if o.shift_motor_enable else 0,
+                "SacRailSelect": max(0, o.shift_rail - 1),
+            }
+        if name == "ETC1":
+            slip = o.clutch_slip_pct if math.isfinite(o.clutch_slip_pct) else 0.0
+            return {
+                "TransDrivelineEngaged": _ETC_ON if o.driveline_engaged else _ETC_OFF,
+                "TorqueConverterLockupEngaged": 3,  # not available: no converter
+                "TransShiftInProcess": _ETC_ON if o.shift_in_process else _ETC_OFF,
+                "TransOutputShaftSpeed": max(0.0, o.output_shaft_speed_rpm),
+                "PercentClutchSlip": min(max(slip, 0.0), 100.0),
+                "TransInputShaftSpeed": max(0.0, o.input_shaft_speed_rpm),
+                "SrcAddrssOfCtrllngDvcForTransCtrl": self._tcu_address,
+            }
+        if name == "ETC2":
+            return {
+                "TransSelectedGear": o.selected_gear,
+                "TransActualGearRatio": max(0.0, o.actual_ratio),
+                "TransCurrentGear": o.current_gear,
+                "TransRequestedRange": 0xFFFF,
+                "TransCurrentRange": 0xFFFF,
+            }
+        if name == "TCU_STAT":
+            f = o.faults
+            return {
+                "TcuPhase": int(o.phase),
+                "TcuStrategy": int(o.strategy),
+                "TcuDriveMode": int(o.drive_mode),
+                "TcuShiftNumber": o.shift_number,
+                "TcuTargetGear": o.target_gear,
+                "TcuSourceGear": o.source_gear,
+                "TcuFltFeedbackTimeout": int(f.feedback_timeout),
+                "TcuFltBenchTimeout": int(f.bench_timeout),
+                "TcuFltE2eError": int(f.e2e_error),
+                "TcuFltShiftAborted": int(f.shift_aborted),
+                "TcuFltAdmissionRefused": int(f.admission_refused),
+                "TcuFltForeignSource": int(f.foreign_source),
+                "TcuFltDeadlineMiss": int(f.deadline_miss),
+                "TcuFltSafeState": int(f.safe_state),
+                "TcuFailReason": int(o.fail_reason),
+            }
+        raise KeyError(f"the TCU does not send {name}")
+
+
+def make_tcu_node(contract: Contract, strategy: str) -> TcuNode:
+    """A TCU node with the shipped parameters.
+
+    :raises ValueError: for a strategy that is not available.
+    """
+    return TcuNode(contract, strategy)
