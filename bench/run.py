@@ -115,7 +115,7 @@ def run_one(
     from tcu.node import make_tcu_node
 
     contract = database.load()
-    stop = stop or StopFlag()
+    stop = stop if stop is not None else StopFlag()
     log_path = out_dir / "logs" / f"{scenario_name}-{strategy}.blf"
     recorder = Recorder(log_path, contract, realtime=clock == "realtime")
     bench = BenchNode(contract, scenario, recorder)
@@ -227,6 +227,9 @@ def _run_processes(
         )
         try:
             stats = participant.run()
+            if stop:  # interrupted: the nodes are told to stop, their exit is no error
+                children.stop()
+                return stats, 0, 0
         except LockstepError as exc:
             dead = children.first_dead()
             if dead is not None:

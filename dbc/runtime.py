@@ -428,7 +428,7 @@ class LockstepMaster:
         self.participants = dict(participants)
         self.timeout_s = timeout_s
         self.join_timeout_s = join_timeout_s
-        self.stop = stop or StopFlag()
+        self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
         self.sim = _SimFrames(contract, node.identities[0])
         self.own = _own_addresses(contract, node)
@@ -522,6 +522,8 @@ class LockstepMaster:
         waiting = {n for n, period in self.participants.items() if tick % period == 0}
         deadline = time.monotonic() + self.timeout_s
         while waiting:
+            if self.stop:  # SIGINT/SIGTERM: the run ends after this tick (END)
+                return
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 names = tuple(sorted(waiting))
@@ -530,7 +532,7 @@ class LockstepMaster:
                     f"{self.timeout_s:g} s: node silent or dead",
                     names,
                 )
-            msg = _recv(self.bus, remaining, self.stats)
+            msg = _recv(self.bus, min(remaining, WATCHDOG_S), self.stats)
             if msg is None:
                 continue
             ack = self._handle(msg, tick)
@@ -564,7 +566,7 @@ class LockstepParticipant:
         self.watchdog = watchdog
         self.timeout_s = timeout_s
         self.join_timeout_s = join_timeout_s
-        self.stop = stop or StopFlag()
+        self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
         self.sim = _SimFrames(contract, node.identities[0])
         self.own = _own_addresses(contract, node)
@@ -697,7 +699,7 @@ class RealtimeLoop:
         self.period_ms = period_ms
         self.spin_s = spin_s
         self.deadline_budget_s = deadline_budget_s
-        self.stop = stop or StopFlag()
+        self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
         self.clock = clock
         self.sleep = sleep

@@ -1,0 +1,180 @@
+"""``bench run`` end to end: inproc vs three processes, failures, interruption."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+BENCH = [sys.executable, "-m", "bench.cli"]
+
+
+def _bench(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(  # noqa: PLW1510 - the return code is asserted
+        [*BENCH, *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def _runs(folder: Path) -> list[dict[str, object]]:
+    return list(json.loads((folder / "metrics.json").read_text())["runs"])
+
+
+def _comparable(run: dict[str, object]) -> dict[str, object]:
+    keep = (
+        "scenario",
+        "strategy",
+        "clock",
+        "seed",
+        "overrides",
+        "sim_time_s",
+        "e2e_errors",
+        "timeouts",
+        "deadline_misses",
+        "valid",
+        "shifts",
+        "actuator",
+    )
+    return {k: run[k] for k in keep}
+
+
+@pytest.mark.udp
+def test_sim1_over_udp_gives_the_inproc_metrics(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    del udp_endpoint  # only for the route check: bench run picks its own group and port
+    inproc = _bench(
+        "run",
+        "--scenario",
+        "sim1",
+        "--transport",
+        "inproc",
+        "--out",
+        str(tmp_path / "inproc"),
+        "--no-plots",
+    )
+    assert inproc.returncode == 0, inproc.stderr
+    udp = _bench(
+        "run",
+        "--scenario",
+        "sim1",
+        "--transport",
+        "udp",
+        "--out",
+        str(tmp_path / "udp"),
+        "--no-plots",
+    )
+    assert udp.returncode == 0, udp.stderr
+    a, b = _runs(tmp_path / "inproc"), _runs(tmp_path / "udp")
+    assert [r["strategy"] for r in a] == [r["strategy"] for r in b] == ["none", "pid"]
+    for run_inproc, run_udp in zip(a, b, strict=True):
+        assert run_udp["transport"] == "udp" and run_inproc["transport"] == "inproc"
+        assert _comparable(run_inproc) == _comparable(run_udp)
+        assert run_inproc["shifts"], "sim1 has one shift"
+        # the udp log holds the same frames plus the TCU's lockstep Join announcements
+        assert 0 < int(run_udp["frames"]) - int(run_inproc["frames"]) < 400
+    assert (tmp_path / "udp" / "report.md").read_text().count("sim1") >= 1
+
+
+def _children(pid: int) -> list[int]:
+    out: list[int] = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text().split()
+        out += [int(x) for x in text]
+    return out
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+@pytest.mark.udp
+def test_a_killed_tcu_ends_the_run_naming_it(udp_endpoint: tuple[str, int], tmp_path: Path) -> None:
+    del udp_endpoint
+    bench = subprocess.Popen(
+        [
+            *BENCH,
+            "run",
+            "--scenario",
+            "bench-accel",
+            "--strategy",
+            "pid",
+            "--out",
+            str(tmp_path),
+            "--no-plots",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        tcu = None
+        deadline = time.monotonic() + 60
+        while tcu is None and time.monotonic() < deadline:
+            tcu = next((c for c in _children(bench.pid) if "tcu.cli" in _cmdline(c)), None)
+            time.sleep(0.05)
+        assert tcu is not None, "bench run started no tcu"
+        time.sleep(2.0)  # let the run get going
+        os.kill(tcu, signal.SIGKILL)
+        killed = time.monotonic()
+        _, err = bench.communicate(timeout=60)
+        elapsed = time.monotonic() - killed
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+    assert bench.returncode == 1
+    assert "tcu exited with status -9" in err, err
+    assert elapsed < 2.0 + 5.0  # the lockstep timeout, plus process clean-up
+    # nothing left behind
+    assert not [c for c in _children(os.getpid()) if "plant_node.cli" in _cmdline(c)]
+
+
+@pytest.mark.udp
+def test_sigint_leaves_a_readable_log_and_partial_metrics(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    del udp_endpoint
+    bench = subprocess.Popen(
+        [
+            *BENCH,
+            "run",
+            "--scenario",
+            "bench-accel",
+            "--strategy",
+            "pid",
+            "--out",
+            str(tmp_path),
+            "--no-plots",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        log = tmp_path / "logs" / "bench-accel-pid.blf"
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "logs" / "bench-accel-pid" / "plant-node.log").exists():
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        time.sleep(4.0)
+        bench.send_signal(signal.SIGINT)
+        _, err = bench.communicate(timeout=60)
+    finally:
+        if bench.poll() is None:
+            bench.kill()
+    assert bench.returncode == 130, err
+    (run,) = _runs(tmp_path)
+    assert run["interrupted"] is True and run["valid"] is False
+    assert 0.5 < float(run["sim_time_s"]) < 60.0
+    import can
+
+    frames = sum(1 for _ in can.LogReader(str(log)))
+    assert frames == run["frames"] and frames > 1000
