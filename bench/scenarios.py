@@ -233,14 +233,14 @@ class ScenarioSpec:
 def _sim1(s: Settings) -> Scenario:
     # condition 1: 4 -> 5, the EM starts the engine through the clutch during the shift
     return SingleShift(
-        s, 4, 5, speed_kmh=30.0, engine_on=False, mode_before=MODE_EV, mode_after=MODE_HYBRID
+        s, 4, 5, speed_kmh=40.0, engine_on=False, mode_before=MODE_EV, mode_after=MODE_HYBRID
     )
 
 
 def _sim2(s: Settings) -> Scenario:
     # condition 2: climbing, engine running, hybrid mode
     return SingleShift(
-        s, 4, 5, speed_kmh=25.0, engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID
+        s, 4, 5, speed_kmh=40.0, engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID
     )
 
 
