@@ -40,13 +40,13 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     """The main job: scenarios x strategies, logs, metrics.json, report."""
-    from tcu.node import AVAILABLE_STRATEGIES
     from tqdm import tqdm
 
     from bench import scenarios
-    from bench.report import build_markdown, ratios, sweep_table, table3, write_report
+    from bench.report import build_markdown, write_report
     from bench.run import RunError, run_one
     from dbc.runtime import StopFlag
+    from tcu.node import AVAILABLE_STRATEGIES
 
     try:
         overrides = _parse_sets(args.set)
@@ -122,19 +122,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     del built
     report = write_report(out, plots=not args.no_plots)
-    for block in (
-        table3(runs),
-        *(sweep_table(runs, "bench-accel", s, None) for s in strategies),
-        ratios(runs) if runs else [],
-    ):
-        if block:
-            print("\n".join(block))
-            print()
+    print(build_markdown(metrics))
     print(f"results: {out}/metrics.json, {report}, logs under {out}/logs")
     if stop:
         print("bench run: interrupted; metrics written for what ran", file=sys.stderr)
         return 130
-    del build_markdown
     return status
 
 

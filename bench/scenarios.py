@@ -303,7 +303,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
         ScenarioSpec(
             "bench-decel",
             "downshifts 8->1 while decelerating (Fig. 18)",
-            Settings(torque_demand_nm=600.0, timeout_s=120.0),
+            Settings(torque_demand_nm=1200.0, timeout_s=120.0),
             _decel,
         ),
     )
