@@ -29,7 +29,13 @@ class BenchNode(CanNode):
     :param period_ms: the bench's tick (the gcd of its messages' cycle times).
     """
 
-    def __init__(self, contract: Contract, scenario: Scenario, recorder: Recorder | None) -> None:
+    def __init__(
+        self,
+        contract: Contract,
+        scenario: Scenario,
+        recorder: Recorder | None,
+        wait_for_nodes: bool = False,
+    ) -> None:
         super().__init__(contract, ["BENCH"], CONSUMES)
         self.scenario = scenario
         self.recorder = recorder
@@ -39,6 +45,10 @@ class BenchNode(CanNode):
         self._finished = False
         self._end_sent = False
         self.last_tick = -1
+        #: realtime: the scenario's clock starts once the TCU and the plant are heard
+        #: (processes start at different times on the wall clock)
+        self.wait_for_nodes = wait_for_nodes
+        self.origin_ms: int | None = None if wait_for_nodes else 0
 
     def receive(self, msg: can.Message, now_ms: int) -> None:
         if self.recorder is not None:
@@ -77,8 +87,10 @@ class BenchNode(CanNode):
 
     def step(self, tick: int) -> list[can.Message]:
         self.last_tick = tick
-        if not self._end_sent:
-            self.command = self.scenario.update(self.observation(tick))
+        if self.origin_ms is None and all(k in self._obs for k in ("tcu_phase", "input_speed_rpm")):
+            self.origin_ms = tick
+        if not self._end_sent and self.origin_ms is not None:
+            self.command = self.scenario.update(self.observation(tick - self.origin_ms))
         c = self.command
         out: list[can.Message] = []
         if c.run_state == RUN_END and not self._end_sent:

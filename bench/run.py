@@ -13,11 +13,14 @@ computed from that log only, after the run (also after an interrupted one).
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import can
 
 from bench import analysis
 from bench.logread import read_log
@@ -27,7 +30,7 @@ from bench.recorder import Recorder
 from bench.scenarios import Scenario
 from dbc import database
 from dbc.errors import BusLayerError, LockstepError
-from dbc.runtime import LockstepParticipant, RuntimeStats, StopFlag, run_inproc
+from dbc.runtime import LockstepParticipant, RealtimeLoop, RuntimeStats, StopFlag, run_inproc
 from dbc.transport import open_bus, private_udp_endpoint, resolve
 
 TRANSPORTS = ("inproc", "udp", "socketcan")
@@ -118,7 +121,7 @@ def run_one(
     stop = stop if stop is not None else StopFlag()
     log_path = out_dir / "logs" / f"{scenario_name}-{strategy}.blf"
     recorder = Recorder(log_path, contract, realtime=clock == "realtime")
-    bench = BenchNode(contract, scenario, recorder)
+    bench = BenchNode(contract, scenario, recorder, wait_for_nodes=clock == "realtime")
     plant_settings = scenario.plant_settings()
     wall0 = time.perf_counter()
     error: str | None = None
@@ -208,14 +211,33 @@ def _run_processes(
         bus_args = ["--interface", "socketcan", "--channel", chan]
         config = resolve("socketcan", chan)
     common = [*bus_args, "--clock", clock, "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
+    stats_dir = out_dir / "logs" / f"{scenario_name}-{strategy}"
     sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
     bus = open_bus(config)  # before the children start: the bench hears everything
-    children = ChildSet(out_dir / "logs" / f"{scenario_name}-{strategy}")
+    children = ChildSet(stats_dir)
     try:
-        children.spawn("tcu", _node_argv("tcu", ["--strategy", strategy, *common]))
-        children.spawn("plant-node", _node_argv("plant-node", [*sets, *common]))
-        if clock != "lockstep":
-            raise RunError("the bench drives realtime runs only with --attach (not built yet)")
+        children.spawn(
+            "tcu",
+            _node_argv(
+                "tcu",
+                ["--strategy", strategy, *common, "--stats-file", str(stats_dir / "tcu.json")],
+            ),
+        )
+        children.spawn(
+            "plant-node",
+            _node_argv(
+                "plant-node", [*sets, *common, "--stats-file", str(stats_dir / "plant-node.json")]
+            ),
+        )
+
+        def watchdog() -> str | None:
+            dead = children.first_dead()
+            if dead is None:
+                return None
+            return f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
+
+        if clock == "realtime":
+            return _run_realtime(contract, bus, bench, children, stop, watchdog, stats_dir)
         participant = LockstepParticipant(
             contract,
             bus,
@@ -224,6 +246,7 @@ def _run_processes(
             timeout_s=lockstep_timeout_s,
             stop=stop,
             on_tick=on_tick,
+            watchdog=watchdog,
         )
         try:
             stats = participant.run()
@@ -248,3 +271,39 @@ def _run_processes(
         children.stop()
         bus.shutdown()
     return stats, 0, 0
+
+
+def _run_realtime(
+    contract: database.Contract,
+    bus: can.BusABC,
+    bench: BenchNode,
+    children: ChildSet,
+    stop: StopFlag,
+    watchdog: Callable[[], str | None],
+    stats_dir: Path,
+) -> tuple[RuntimeStats, int, int]:
+    """The bench on the wall clock beside realtime children (HIL-style run)."""
+
+    def check(tick: int) -> None:
+        if tick % 100 == 0:
+            reason = watchdog()
+            if reason is not None:
+                raise LockstepError(reason)
+
+    loop = RealtimeLoop(bus, bench, contract, bench.period_ms, stop=stop, on_tick=check)
+    stats = loop.run()
+    if stop:
+        children.stop()
+    elif not children.wait(timeout_s=10.0):
+        raise RunError("a node did not exit after the end of the run")
+    dead = children.first_dead()
+    if dead is not None and not stop:
+        raise LockstepError(
+            f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
+        )
+    misses = stats.deadline_misses
+    for name in ("tcu", "plant-node"):
+        path = stats_dir / f"{name}.json"
+        if path.exists():
+            misses += int(json.loads(path.read_text()).get("deadline_misses", 0))
+    return stats, 0, misses

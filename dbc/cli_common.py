@@ -35,6 +35,11 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         help="seconds of wall time to wait for a lockstep partner (default 2)",
     )
     group.add_argument(
+        "--stats-file",
+        metavar="PATH",
+        help="write the runtime's figures (ticks, CPU, lateness, deadline misses) as JSON",
+    )
+    group.add_argument(
         "--join-timeout",
         type=float,
         default=30.0,

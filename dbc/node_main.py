@@ -9,9 +9,11 @@ line on stderr and a non-zero exit.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import sys
 from collections.abc import Mapping
+from pathlib import Path
 
 from dbc.cli_common import bus_options
 from dbc.database import Contract
@@ -30,6 +32,39 @@ from dbc.transport import open_bus, resolve
 EXIT_OK = 0
 EXIT_INTERRUPTED = 1
 EXIT_FAILED = 2
+
+
+def stats_json(stats: RuntimeStats) -> dict[str, object]:
+    """The driver's figures as a JSON-ready dict (``--stats-file``)."""
+    return {
+        "node": stats.node,
+        "clock": stats.clock,
+        "ticks": stats.ticks,
+        "steps": stats.steps,
+        "frames_sent": stats.frames_sent,
+        "frames_received": stats.frames_received,
+        "transport_errors": stats.transport_errors,
+        "wall_s": round(stats.wall_s, 4),
+        "cpu_s": round(stats.cpu_s, 4),
+        "join_s": round(stats.join_s, 4),
+        "overruns": stats.overruns,
+        "deadline_misses": stats.deadline_misses,
+        "lateness_ms": stats.lateness_summary(),
+        "interrupted": stats.interrupted,
+        "end_state": stats.end_state,
+    }
+
+
+def _report(prog: str, stats: RuntimeStats, path: str | None) -> None:
+    if path:
+        Path(path).write_text(json.dumps(stats_json(stats)))
+    if stats.clock == "realtime":
+        late = stats.lateness_summary()
+        sys.stderr.write(
+            f"{prog}: realtime {stats.ticks} ticks, lateness median {late.get('median_ms', 0):.3f}"
+            f" / p99 {late.get('p99_ms', 0):.3f} / max {late.get('max_ms', 0):.3f} ms, "
+            f"overruns {stats.overruns}, deadline misses {stats.deadline_misses}\n"
+        )
 
 
 def run_node(
@@ -91,6 +126,8 @@ def run_node(
         return EXIT_FAILED, stats
     finally:
         stop.restore()
+        if stats is not None:
+            _report(prog, stats, getattr(args, "stats_file", None))
     if stats is not None and stats.interrupted:
         return EXIT_INTERRUPTED, stats
     return EXIT_OK, stats

@@ -154,10 +154,18 @@ class TcuNode(CanNode):
         self._foreign_fault_until = -1
         self._last_phase_sent: int | None = None
         self.outputs = TcuOutputs()
+        self._end_requested = False
         self._tcu_address = contract.node_address["TCU"]
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         self._latest[frame.name] = frame.signals
+        if frame.name == "BENCH_CTRL" and int(frame.signals["BenchRunState"]) == RunState.END:
+            self._end_requested = True
+
+    @property
+    def finished(self) -> bool:
+        """The bench ended the run (BENCH_CTRL End): a realtime TCU process exits."""
+        return self._end_requested
 
     def _node_faults(self, now_ms: int) -> tuple[bool, bool]:
         rejections = self.parser.rejections
