@@ -106,6 +106,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         overrides,
                         channel=args.channel,
                         stop=stop,
+                        attach=args.attach,
+                        port=args.port,
                     )
                 except RunError as exc:
                     print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
@@ -153,7 +155,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="inproc: one process; udp: three processes on udp_multicast "
         "(default); socketcan: three processes on --channel (default vcan0)",
     )
-    run.add_argument("--channel", help="socketcan channel (default vcan0)")
+    run.add_argument(
+        "--channel",
+        help="socketcan channel (default vcan0), or the udp multicast group with --attach",
+    )
+    run.add_argument("--port", type=int, help="udp_multicast port with --attach (default 43113)")
+    run.add_argument(
+        "--attach",
+        action="store_true",
+        help="spawn nothing: the TCU and the plant (or a real bench) already run "
+        "on the bus; the bench takes part under --clock",
+    )
     run.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
     run.add_argument("--out", help="output folder (default runs/<timestamp>, and runs/latest)")
     run.add_argument(

@@ -31,7 +31,13 @@ from bench.scenarios import Scenario
 from dbc import database
 from dbc.errors import BusLayerError, LockstepError
 from dbc.runtime import LockstepParticipant, RealtimeLoop, RuntimeStats, StopFlag, run_inproc
-from dbc.transport import open_bus, private_udp_endpoint, resolve
+from dbc.transport import (
+    DEFAULT_UDP_GROUP,
+    DEFAULT_UDP_PORT,
+    open_bus,
+    private_udp_endpoint,
+    resolve,
+)
 
 TRANSPORTS = ("inproc", "udp", "socketcan")
 CLOCKS = ("lockstep", "realtime")
@@ -108,6 +114,8 @@ def run_one(
     stop: StopFlag | None = None,
     on_tick: Callable[[int], None] | None = None,
     lockstep_timeout_s: float = 2.0,
+    attach: bool = False,
+    port: int | None = None,
 ) -> RunResult:
     """Run one scenario with one strategy; write its log; compute its metrics.
 
@@ -129,6 +137,8 @@ def run_one(
     timeouts = deadline_misses = 0
     try:
         if transport == "inproc":
+            if attach:
+                raise RunError("--attach needs a bus: --transport udp or socketcan")
             if clock != "lockstep":
                 raise RunError("the inproc transport runs in lockstep only")
             plant = PlantNode(contract, config=PlantConfig.from_overrides(plant_settings))
@@ -151,6 +161,8 @@ def run_one(
                 stop,
                 on_tick,
                 lockstep_timeout_s,
+                attach,
+                port,
             )
     except (BusLayerError, LockstepError) as exc:
         error = str(exc)
@@ -201,8 +213,15 @@ def _run_processes(
     stop: StopFlag,
     on_tick: Callable[[int], None] | None,
     lockstep_timeout_s: float,
+    attach: bool = False,
+    port: int | None = None,
 ) -> tuple[RuntimeStats, int, int]:
-    if transport == "udp":
+    if transport == "udp" and attach:
+        group = channel or DEFAULT_UDP_GROUP
+        port = port or DEFAULT_UDP_PORT
+        bus_args = []
+        config = resolve("udp_multicast", group, {"port": port})
+    elif transport == "udp":
         group, port = private_udp_endpoint()
         bus_args = ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
         config = resolve("udp_multicast", group, {"port": port})
@@ -216,6 +235,8 @@ def _run_processes(
     bus = open_bus(config)  # before the children start: the bench hears everything
     children = ChildSet(stats_dir)
     try:
+        if attach:  # the TCU and the plant (or the real bench) are already on the bus
+            return _run_attached(contract, bus, bench, clock, stop, on_tick, lockstep_timeout_s)
         children.spawn(
             "tcu",
             _node_argv(
@@ -307,3 +328,28 @@ def _run_realtime(
         if path.exists():
             misses += int(json.loads(path.read_text()).get("deadline_misses", 0))
     return stats, 0, misses
+
+
+def _run_attached(
+    contract: database.Contract,
+    bus: can.BusABC,
+    bench: BenchNode,
+    clock: str,
+    stop: StopFlag,
+    on_tick: Callable[[int], None] | None,
+    lockstep_timeout_s: float,
+) -> tuple[RuntimeStats, int, int]:
+    """The bench alone on a bus where the other nodes already run (``--attach``)."""
+    if clock == "realtime":
+        stats = RealtimeLoop(bus, bench, contract, bench.period_ms, stop=stop).run()
+        return stats, 0, stats.deadline_misses
+    participant = LockstepParticipant(
+        contract,
+        bus,
+        bench,
+        bench.period_ms,
+        timeout_s=lockstep_timeout_s,
+        stop=stop,
+        on_tick=on_tick,
+    )
+    return participant.run(), 0, 0
