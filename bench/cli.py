@@ -108,6 +108,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         stop=stop,
                         attach=args.attach,
                         port=args.port,
+                        lockstep_timeout_s=args.lockstep_timeout,
                     )
                 except RunError as exc:
                     print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
@@ -175,6 +176,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY=VALUE",
         help="scenario setting (repeatable): mass_kg, grade_deg, actuator_scale, "
         "shift_noise_std_n, seed, torque_demand_nm, timeout_s",
+    )
+    run.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=2.0,
+        metavar="S",
+        help="seconds of wall time a node may stay silent in lockstep (default 2)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

@@ -65,6 +65,8 @@ def test_sim1_over_udp_gives_the_inproc_metrics(
         "sim1",
         "--transport",
         "udp",
+        "--lockstep-timeout",  # generous: a loaded 2-core machine can stall a process
+        "20",
         "--out",
         str(tmp_path / "udp"),
         "--no-plots",
@@ -150,6 +152,8 @@ def test_sigint_leaves_a_readable_log_and_partial_metrics(
             "bench-accel",
             "--strategy",
             "pid",
+            "--lockstep-timeout",
+            "20",
             "--out",
             str(tmp_path),
             "--no-plots",
