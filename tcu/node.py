@@ -37,8 +37,9 @@ CONSUMES = (
     "TC1",
     "BENCH_CTRL",
 )
-#: strategies the node can run now (``imsr``: a later issue)
-AVAILABLE_STRATEGIES = ("none", "pid")
+#: strategies the node can run (``imsr``: its unload/recovery MPC is not wired yet, they
+#: run ``none``'s ramps; see docs/imsr.md)
+AVAILABLE_STRATEGIES = ("none", "pid", "imsr")
 #: feedback groups -> the messages that must be alive for the group to be valid
 GROUPS = {
     "engine_valid": ("EEC1",),

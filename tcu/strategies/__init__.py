@@ -1,9 +1,7 @@
 """Shift control strategies: one controller object per phase (see :mod:`.base`).
 
 Strategies are registered by name; :func:`make_strategy` builds a fresh one.
-``imsr`` (the paper's method) is a later issue: its name is known so that the CLI
-and the status frame can carry it, but building it raises
-:class:`StrategyUnavailableError`.
+``imsr`` (the paper's method, :mod:`tcu.strategies.imsr`) is built on use.
 """
 
 from __future__ import annotations
@@ -14,10 +12,19 @@ from tcu.params import TcuParams
 from tcu.strategies import none, pid
 from tcu.strategies.base import PhaseController, PhaseInputs, Strategy, StrategyId
 
+
+def _build_imsr(params: TcuParams) -> Strategy:
+    # imported on use: tcu.imsr builds on the none/pid phase controllers of this package
+    from tcu.strategies import imsr
+
+    return imsr.build(params)
+
+
 #: Strategy builders by name.
 FACTORIES: dict[str, Callable[[TcuParams], Strategy]] = {
     "none": none.build,
     "pid": pid.build,
+    "imsr": _build_imsr,
 }
 
 #: Every strategy name the TCU knows (built or not yet).

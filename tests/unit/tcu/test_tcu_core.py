@@ -74,8 +74,9 @@ class Script:
 def test_strategies_and_construction() -> None:
     assert TcuCore(P, "none").strategy.id is StrategyId.NONE
     assert TcuCore().strategy.id is StrategyId.PID
+    assert TcuCore(P, "imsr").strategy.id is StrategyId.IMSR
     with pytest.raises(StrategyUnavailableError):
-        TcuCore(P, "imsr")
+        TcuCore(P, "fuzzy")
 
 
 def test_start_up_without_any_message_is_safe() -> None:

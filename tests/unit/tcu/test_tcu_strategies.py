@@ -68,13 +68,12 @@ def phase_inputs(now_ms: int = 0, start_ms: int = 0, target: int = 5, **changes:
 
 
 def test_registry_and_unavailable_strategies() -> None:
-    assert set(FACTORIES) == {"none", "pid"} and "imsr" in NAMES
-    with pytest.raises(StrategyUnavailableError, match="not implemented yet"):
-        make_strategy("imsr", P)
+    assert set(FACTORIES) == set(NAMES) == {"none", "pid", "imsr"}
     with pytest.raises(StrategyUnavailableError, match="unknown strategy"):
         make_strategy("fuzzy", P)
     assert make_strategy("none", P).id is StrategyId.NONE
     assert make_strategy("pid", P).id is StrategyId.PID
+    assert make_strategy("imsr", P).id is StrategyId.IMSR
 
 
 @pytest.mark.parametrize("name", sorted(FACTORIES))

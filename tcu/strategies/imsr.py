@@ -1,0 +1,53 @@
+"""Strategy ``imsr``: the paper's integrated multistage robust shift control.
+
+* TORQUE_UNLOAD and TORQUE_RECOVERY: data-driven MPC (:mod:`tcu.imsr.mpc`) when a
+  predictor file is shipped and loads, else the ramps of ``none``
+  (:class:`tcu.strategies.none.TorqueUnloadRamps`, ``TorqueRecoveryRamps``);
+* PICKUP and ENGAGE: sliding-mode ADRC on the extended state observer
+  (:mod:`tcu.imsr.smc_adrc`);
+* SPEED_SYNC: LQ P control with disturbance observer (:mod:`tcu.imsr.sync_lq`), which
+  also holds the speed during ENGAGE until the teeth mesh.
+"""
+
+from __future__ import annotations
+
+from tcu.imsr.smc_adrc import EngageSmc, PickupSmc, PositionSmcAdrc
+from tcu.imsr.sync_lq import LqSpeedControl, SpeedSyncLq
+from tcu.imsr_params import ImsrParams
+from tcu.params import TcuParams
+from tcu.sequencer import Phase
+from tcu.strategies.base import PhaseController, Strategy, StrategyId
+from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
+
+
+def torque_controllers(
+    params: TcuParams, imsr: ImsrParams
+) -> tuple[PhaseController, PhaseController]:
+    """Unload and recovery controllers: the MPC if available, else the ramps.
+
+    :param params: TCU parameters.
+    :param imsr: IMSR parameters.
+    """
+    return TorqueUnloadRamps(params), TorqueRecoveryRamps(params)
+
+
+def build(params: TcuParams, imsr: ImsrParams | None = None) -> Strategy:
+    """The ``imsr`` strategy.
+
+    :param params: TCU parameters.
+    :param imsr: IMSR calibration (defaults if ``None``).
+    """
+    ip = imsr or ImsrParams()
+    position = PositionSmcAdrc(params, ip)
+    speed = LqSpeedControl(params, ip)
+    unload, recovery = torque_controllers(params, ip)
+    return Strategy(
+        id=StrategyId.IMSR,
+        controllers={
+            Phase.TORQUE_UNLOAD: unload,
+            Phase.PICKUP: PickupSmc(position),
+            Phase.SPEED_SYNC: SpeedSyncLq(speed),
+            Phase.ENGAGE: EngageSmc(params, position, speed),
+            Phase.TORQUE_RECOVERY: recovery,
+        },
+    )
