@@ -58,6 +58,34 @@ CONSUMES: dict[str, tuple[str, ...] | None] = {
 }
 
 
+class LossyBus(can.BusABC):
+    """Test hook: a bus that loses the first SIM_SYNC of one tick, as a datagram
+    network may (the lockstep resend must recover)."""
+
+    def __init__(self, inner: can.BusABC, sync_id: int, tick: int) -> None:
+        self.inner, self.sync_id, self.tick, self.dropped = inner, sync_id, tick, False
+        super().__init__(channel=inner.channel_info)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        msg = self.inner.recv(timeout)
+        if (
+            msg is not None
+            and not self.dropped
+            and msg.arbitration_id == self.sync_id
+            and int.from_bytes(msg.data[:4], "little") == self.tick
+        ):
+            self.dropped = True
+            return None, False
+        return msg, False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
 class ScheduleNode(CanNode):
     """Sends its identities' messages at their cycle times with synthetic values.
 
@@ -148,6 +176,7 @@ def run_role(
     join_timeout_s: float = 30.0,
     die_at: int | None = None,
     fixed_content: bool = False,
+    drop_sync: int | None = None,
 ) -> list[RuntimeStats]:
     """Run one demo role (or ``all`` in process) and return the stats."""
     contract = database.load()
@@ -170,6 +199,8 @@ def run_role(
         config = resolve(interface, channel, options)
         node = ScheduleNode(contract, role, ticks, tx_log, die_at, fixed_content)
         bus = open_bus(config)
+        if drop_sync is not None:
+            bus = LossyBus(bus, contract.message("SIM_SYNC").message.frame_id, drop_sync)
         try:
             if clock == "realtime":
                 period = contract.period_ms(node.identities)
@@ -234,6 +265,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         help="seconds for all participants to join (default 30)",
     )
     parser.add_argument("--die-at", type=int, help=argparse.SUPPRESS)  # crash test hook
+    parser.add_argument("--drop-sync", type=int, help=argparse.SUPPRESS)  # loss test hook
     parser.add_argument("--tx-log", type=Path, help="write every sent frame to this file")
     args = parser.parse_args(argv)
     if args.ticks <= 0:
@@ -252,6 +284,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.timeout,
             args.join_timeout,
             args.die_at,
+            drop_sync=args.drop_sync,
         )
     except BusLayerError as exc:
         print(f"{args.role}: {exc}", file=sys.stderr)
@@ -272,6 +305,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(
             f"{s.node}: {s.clock} {s.ticks} ticks in {s.wall_s:.2f} s (rtf {s.rtf:.2f}), "
             f"sent {s.frames_sent}, received {s.frames_received}{extra}"
+            + (f", SIM_SYNC resent {s.sync_resends}" if s.sync_resends else "")
         )
     return 1 if any(s.interrupted for s in stats) else 0
 

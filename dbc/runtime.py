@@ -60,6 +60,7 @@ LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (DESIGN
 JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up included)
 JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
 WATCHDOG_S = 0.2  # s: a waiting participant consults its watchdog at least this often
+SYNC_RESEND_S = 0.25  # s without every awaited SIM_ACK before SIM_SYNC(k) is said again
 MASTER_NODE = "PLANT"  # DBC node that sends SIM_SYNC
 
 
@@ -210,6 +211,7 @@ class RuntimeStats:
     #: realtime only: lateness of each tick start, in s
     lateness_s: array = field(default_factory=lambda: array("d"))
     overruns: int = 0  # realtime: a tick started after the next one was due
+    sync_resends: int = 0  # lockstep master: SIM_SYNC said again (a frame was lost)
     deadline_misses: int = 0  # realtime: a tick late by more than the budget
     interrupted: bool = False
     end_state: str = "finished"
@@ -520,7 +522,9 @@ class LockstepMaster:
 
     def _await_acks(self, tick: int) -> None:
         waiting = {n for n, period in self.participants.items() if tick % period == 0}
-        deadline = time.monotonic() + self.timeout_s
+        start = time.monotonic()
+        deadline = start + self.timeout_s
+        resend_at = start + SYNC_RESEND_S
         while waiting:
             if self.stop:  # SIGINT/SIGTERM: the run ends after this tick (END)
                 return
@@ -532,7 +536,14 @@ class LockstepMaster:
                     f"{self.timeout_s:g} s: node silent or dead",
                     names,
                 )
-            msg = _recv(self.bus, min(remaining, WATCHDOG_S), self.stats)
+            now = time.monotonic()
+            if now >= resend_at:
+                # a datagram bus may drop frames: say SIM_SYNC(k) again; a participant
+                # that already stepped k only repeats its SIM_ACK(k)
+                self._send(self.sim.sync(tick, SimState.RUN))
+                self.stats.sync_resends += 1
+                resend_at = now + SYNC_RESEND_S
+            msg = _recv(self.bus, min(remaining, resend_at - now, WATCHDOG_S), self.stats)
             if msg is None:
                 continue
             ack = self._handle(msg, tick)
@@ -572,6 +583,46 @@ class LockstepParticipant:
         self.own = _own_addresses(contract, node)
         self.master_name = MASTER_NODE
         self.stats = RuntimeStats(node.identities[0], "lockstep")
+        #: the other participants' addresses: their frames of tick k end with their
+        #: SIM_ACK(k), and are handed over only once this node has stepped k (so a lost
+        #: and repeated SIM_SYNC(k) cannot let them in before our step k)
+        self._peers = frozenset(
+            contract.node_address[n] for n in contract.message("SIM_ACK").senders
+        ) - self.own
+        self._held: dict[int, list[can.Message]] = {}
+        self._pending: list[tuple[int, list[can.Message]]] = []
+        self._last_tick = -1
+
+    def _deliver_peer(self, msg: can.Message) -> None:
+        """Hold a peer's frame until its SIM_ACK says which tick it belongs to."""
+        source = msg.arbitration_id & 0xFF
+        batch = self._held.setdefault(source, [])
+        batch.append(msg)
+        if not self.sim.is_ack(msg):
+            return
+        del self._held[source]
+        try:
+            _, tick, kind = self.sim.read_ack(msg)
+        except ValueError:
+            tick, kind = self._last_tick, AckKind.TICK_DONE
+        if kind is AckKind.TICK_DONE and tick > self._last_tick:
+            self._pending.append((tick, batch))
+            return
+        for held in batch:
+            self.node.receive(held, self._last_tick)
+
+    def _release(self, tick: int) -> None:
+        """Hand over the peers' frames of ticks up to ``tick`` (we have stepped it)."""
+        if not self._pending:
+            return
+        keep = []
+        for owner_tick, batch in self._pending:
+            if owner_tick <= tick:
+                for held in batch:
+                    self.node.receive(held, tick)
+            else:
+                keep.append((owner_tick, batch))
+        self._pending = keep
 
     def run(self) -> RuntimeStats:
         """Join, then follow SIM_SYNC until END.
@@ -619,7 +670,10 @@ class LockstepParticipant:
                     continue
                 self.stats.frames_received += 1
                 if not self.sim.is_sync(msg):
-                    self.node.receive(msg, last_tick)
+                    if msg.arbitration_id & 0xFF in self._peers:
+                        self._deliver_peer(msg)
+                    else:
+                        self.node.receive(msg, last_tick)
                     continue
                 try:
                     tick, state = self.sim.read_sync(msg)
@@ -639,7 +693,12 @@ class LockstepParticipant:
                     )
                 if state is SimState.END:
                     return self.stats
-                last_tick = tick
+                if tick == last_tick:  # a repeated SIM_SYNC: our ACK was lost, or its SYNC
+                    if tick % self.period_ms == 0:
+                        self.bus.send(self.sim.ack(tick, AckKind.TICK_DONE))
+                        self.stats.frames_sent += 1
+                    continue
+                last_tick = self._last_tick = tick
                 self.stats.ticks = tick + 1
                 if tick % 100 == 0:
                     self._check_watchdog()
@@ -652,6 +711,7 @@ class LockstepParticipant:
                     self.stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
+                self._release(tick)
         except LockstepError:
             if self.stats.end_state == "finished":
                 self.stats.end_state = "error"

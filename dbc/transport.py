@@ -159,7 +159,7 @@ def open_bus(config: BusConfig) -> can.BusABC:
     if config.interface == "udp_multicast":
         _check_udp_route(config.channel, int(options.get("port", DEFAULT_UDP_PORT)))
     try:
-        return can.Bus(interface=config.interface, channel=config.channel, **options)
+        bus = can.Bus(interface=config.interface, channel=config.channel, **options)
     except can.CanInterfaceNotImplementedError as exc:
         known = ", ".join(sorted(can.VALID_INTERFACES))
         raise TransportError(
@@ -169,6 +169,37 @@ def open_bus(config: BusConfig) -> can.BusABC:
         raise TransportError(_explain(config, exc)) from None
     except (ValueError, TypeError, ImportError) as exc:
         raise TransportError(f"cannot open {config.describe()}: {exc}") from None
+    if config.interface == "udp_multicast":
+        _enlarge_receive_buffer(bus)
+    return bus
+
+
+#: Receive buffer asked for udp_multicast sockets, bytes: about 10 000 frames, so a
+#: node descheduled for a few hundred ms on a busy machine loses none.
+UDP_RECEIVE_BUFFER = 8 * 1024 * 1024
+
+
+def _enlarge_receive_buffer(bus: can.BusABC) -> None:
+    """Give a udp_multicast bus a large socket receive buffer.
+
+    python-can does not expose the option; the socket is reached through its
+    ``_multicast._socket`` attribute (python-can 4.x). The kernel caps
+    ``SO_RCVBUF`` at ``net.core.rmem_max``; root may exceed it with
+    ``SO_RCVBUFFORCE``. Failure leaves the default buffer (and frame loss is still
+    detected by the E2E counters and recovered from by the lockstep resend).
+    """
+    sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    if not isinstance(sock, socket.socket):
+        return
+    force = getattr(socket, "SO_RCVBUFFORCE", None)
+    for option in (force, socket.SO_RCVBUF):
+        if option is None:
+            continue
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, option, UDP_RECEIVE_BUFFER)
+            return
+        except OSError:
+            continue
 
 
 def _explain(config: BusConfig, exc: Exception) -> str:

@@ -152,3 +152,28 @@ def test_missing_participant_never_joins(udp_endpoint: tuple[str, int], tmp_path
     )
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == ["plant: lockstep: TCU did not join within 1 s"]
+
+
+def test_a_lost_sim_sync_is_said_again(udp_endpoint: tuple[str, int], tmp_path: Path) -> None:
+    """The TCU's socket loses SIM_SYNC(300): the plant says it again after 0.25 s and
+    the run's frames are still exactly the in-process ones."""
+    folder = tmp_path / "lossy"
+    folder.mkdir()
+    procs = {
+        "tcu": _spawn("tcu", udp_endpoint, folder / "tcu.txt", "--drop-sync", "300"),
+        "bench": _spawn("bench", udp_endpoint, folder / "bench.txt"),
+        "plant": _spawn("plant", udp_endpoint, folder / "plant.txt"),
+    }
+    outputs = {}
+    try:
+        for role, proc in procs.items():
+            outputs[role], _ = proc.communicate(timeout=120)
+            assert proc.returncode == 0, f"{role} failed: {outputs[role]}"
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+    assert "SIM_SYNC resent 1" in outputs["plant"], outputs["plant"]
+    inproc = _inproc_run(tmp_path)
+    for role in procs:
+        assert (folder / f"{role}.txt").read_text() == inproc[role], role
