@@ -73,7 +73,7 @@ def test_sim1_over_udp_gives_the_inproc_metrics(
     )
     assert udp.returncode == 0, udp.stderr
     a, b = _runs(tmp_path / "inproc"), _runs(tmp_path / "udp")
-    assert [r["strategy"] for r in a] == [r["strategy"] for r in b] == ["none", "pid"]
+    assert [r["strategy"] for r in a] == [r["strategy"] for r in b] == ["none", "pid", "imsr"]
     for run_inproc, run_udp in zip(a, b, strict=True):
         assert run_udp["transport"] == "udp" and run_inproc["transport"] == "inproc"
         assert _comparable(run_inproc) == _comparable(run_udp)
