@@ -10,9 +10,11 @@ from bench.logread import RunLog
 from bench.metrics import (
     PhaseRecord,
     ShiftMetrics,
+    TrackingMetrics,
     jerk,
     shift_marks,
     shift_metrics,
+    tracking_metrics,
 )
 from dbc.database import Contract
 
@@ -107,3 +109,46 @@ def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> li
         )
         for marks in shift_marks(phase_records(log))
     ]
+
+
+#: time after the end of the pickup (t2) kept in the tracking window, s: the overshoot
+#: and settling of the angle at neutral
+TRACKING_TAIL_S = 0.1
+
+
+@dataclass(frozen=True)
+class AngleTrace:
+    """The shift motor angle and its expected curve over the pickup window."""
+
+    t_s: np.ndarray
+    angle_rad: np.ndarray
+    reference_rad: np.ndarray
+
+
+def pickup_trace(log: RunLog, rate_rad_s: float) -> AngleTrace | None:
+    """Angle (EMT_SENS1) and the expected curve of the first shift's pickup: from the
+    angle at t1 towards neutral (0 rad) at ``rate_rad_s``; window [t1, t2 + 0.1 s]."""
+    marks = shift_marks(phase_records(log))
+    if not marks or marks[0].t1 is None:
+        return None
+    first = marks[0]
+    assert first.t1 is not None
+    t1 = first.t1 / 1000.0
+    t_end = (first.t2 / 1000.0 if first.t2 is not None else first.end / 1000.0) + TRACKING_TAIL_S
+    sens = log.get("EMT_SENS1")
+    mask = (sens.t_s >= t1) & (sens.t_s <= t_end)
+    t = sens.t_s[mask]
+    angle = sens["SacMotorAngle"][mask]
+    if t.size == 0:
+        return None
+    start = float(angle[0])
+    remaining = np.maximum(abs(start) - rate_rad_s * (t - t1), 0.0)
+    return AngleTrace(t, angle, np.sign(start) * remaining)
+
+
+def actuator_tracking(log: RunLog, rate_rad_s: float) -> TrackingMetrics | None:
+    """RMSE, max |error| and overshoot of the pickup against its expected curve."""
+    trace = pickup_trace(log, rate_rad_s)
+    if trace is None:
+        return None
+    return tracking_metrics(trace.angle_rad, trace.reference_rad)

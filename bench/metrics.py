@@ -112,8 +112,9 @@ def shift_marks(records: Iterable[PhaseRecord]) -> list[ShiftMarks]:
     """Cut the TCU_STAT stream into shifts and read their time marks.
 
     A shift starts when the phase leaves idle for torque unload and ends when it
-    returns to idle after torque recovery (completed), or goes to the safe state
-    or back to idle from any other phase (aborted), or the record ends.
+    returns to idle after torque recovery (completed; for a shift to neutral, after
+    the pickup, which is then t2 and t4), or goes to the safe state or back to idle
+    from any other phase (aborted), or the record ends.
     """
     out: list[ShiftMarks] = []
     current: dict[str, int | None] | None = None
@@ -160,7 +161,10 @@ def shift_marks(records: Iterable[PhaseRecord]) -> list[ShiftMarks]:
                 if mark is not None and current[mark] is None:
                     current[mark] = rec.t_ms
                 elif rec.phase == PHASE_IDLE:
-                    close(rec.t_ms, completed=previous_phase == PHASE_TORQUE_RECOVERY)
+                    to_neutral = meta[2] == 0 and previous_phase == PHASE_PICKUP
+                    if to_neutral:  # a shift to neutral ends with the pickup (t2)
+                        current["t2"] = rec.t_ms
+                    close(rec.t_ms, completed=previous_phase == PHASE_TORQUE_RECOVERY or to_neutral)
                 elif rec.phase == PHASE_SAFE_STATE:
                     reason = rec.fail_reason
                     close(rec.t_ms, completed=False)
@@ -262,10 +266,12 @@ class TrackingMetrics:
 
 
 def tracking_metrics(angle_rad: np.ndarray, reference_rad: np.ndarray) -> TrackingMetrics:
-    """RMSE, max |error| and overshoot beyond the final reference (0 if none)."""
+    """RMSE, max |error|, and overshoot: how far the angle goes past the final
+    reference, in the direction of the move (0 if it never does)."""
     error = angle_rad - reference_rad
     final = float(reference_rad[-1]) if reference_rad.size else 0.0
-    direction = 1.0 if final >= 0 else -1.0
+    start = float(reference_rad[0]) if reference_rad.size else 0.0
+    direction = 1.0 if final >= start else -1.0
     overshoot = max(0.0, float(np.max(direction * (angle_rad - final)))) if angle_rad.size else 0.0
     return TrackingMetrics(
         rmse_rad=float(np.sqrt(np.mean(error**2))) if error.size else 0.0,

@@ -19,6 +19,7 @@ from dbc.runtime import CanNode
 CONSUMES = ("ETC2", "TCU_STAT", "EMT_SENS2", "LMC_STAT")
 TC1_NO_INHIBIT = 0  # TransGearShiftInhibitRequest "InhibitDisabled"
 TC1_ALLOW_ENGAGEMENT = 0  # DisengageDrivelineRequest "AllowEngagement"
+TC1_DISENGAGE = 1  # DisengageDrivelineRequest "Disengage"
 TC1_DONT_CARE = 3
 LMC_MODE_ROAD_LOAD = 1
 
@@ -120,7 +121,9 @@ class BenchNode(CanNode):
                 {
                     "TransGearShiftInhibitRequest": TC1_NO_INHIBIT,
                     "TransTorqueConverterLockupDisableReq": TC1_DONT_CARE,
-                    "DisengageDrivelineRequest": TC1_ALLOW_ENGAGEMENT,
+                    "DisengageDrivelineRequest": TC1_DISENGAGE
+                    if c.disengage
+                    else TC1_ALLOW_ENGAGEMENT,
                     "TransReverseGearShiftInhibitRequest": TC1_DONT_CARE,
                     "RequestedPercentClutchSlip": 0.0,
                     "TransRequestedGear": c.requested_gear,

@@ -21,6 +21,11 @@ from bench.logread import read_log
 from dbc import database
 
 
+def log_path_of(out_dir: Path, run: Mapping[str, Any]) -> Path:
+    """A run's log in its folder: ``logs/<scenario>-<strategy>.blf``."""
+    return out_dir / "logs" / f"{run['scenario']}-{run['strategy']}.blf"
+
+
 def _run_figure(log_path: Path, title: str, out: Path) -> Path:
     contract = database.load()
     log = read_log(log_path, contract, analysis.ANALYSIS_MESSAGES)
@@ -77,7 +82,7 @@ def _jerk_comparison(out_dir: Path, runs: list[Mapping[str, Any]]) -> Path | Non
     contract = database.load()
     fig, ax = plt.subplots(figsize=(9, 4))
     for run in sim1:
-        log = read_log(out_dir / run["log"], contract, ["DAQ"])
+        log = read_log(log_path_of(out_dir, run), contract, ["DAQ"])
         trace = analysis.daq_trace(log)
         ax.plot(trace.t_s, trace.jerk_m_s3, label=run["strategy"])
     ax.set_xlabel("time (s)")
@@ -92,12 +97,45 @@ def _jerk_comparison(out_dir: Path, runs: list[Mapping[str, Any]]) -> Path | Non
     return out
 
 
+def _pickup_comparison(out_dir: Path, runs: list[Mapping[str, Any]], scenario: str) -> Path | None:
+    from bench.scenarios import Pickup
+
+    chosen = [r for r in runs if r["scenario"] == scenario]
+    if not chosen:
+        return None
+    contract = database.load()
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(9, 6), sharex=False)
+    for run in chosen:
+        log = read_log(log_path_of(out_dir, run), contract, ["TCU_STAT", "EMT_SENS1"])
+        trace = analysis.pickup_trace(log, Pickup.REFERENCE_RATE_RAD_S)
+        if trace is None:
+            continue
+        t_ms = (trace.t_s - trace.t_s[0]) * 1e3
+        top.plot(t_ms, trace.angle_rad, label=run["strategy"])
+        bottom.plot(t_ms, trace.angle_rad - trace.reference_rad, label=run["strategy"])
+        reference = (t_ms, trace.reference_rad)
+    if chosen:
+        top.plot(*reference, "k--", label="expected curve")
+    top.set_ylabel("motor angle (rad)")
+    top.legend(fontsize=8)
+    bottom.set_ylabel("angle error (rad)")
+    bottom.set_xlabel("time from t1 (ms)")
+    bottom.legend(fontsize=8)
+    fig.suptitle(f"{scenario}: pickup angle tracking (Fig. 16/17)")
+    fig.tight_layout()
+    out = out_dir / "plots" / f"{scenario}-angle.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
 def make_plots(out_dir: Path, metrics: Mapping[str, Any]) -> list[Path]:
     """Every plot of the run folder; returns their paths."""
     runs = list(metrics["runs"])
     out: list[Path] = []
     for run in runs:
-        log_path = out_dir / run["log"]
+        log_path = log_path_of(out_dir, run)
         if log_path.exists():
             name = f"{run['scenario']}-{run['strategy']}"
             out.append(
@@ -110,4 +148,8 @@ def make_plots(out_dir: Path, metrics: Mapping[str, Any]) -> list[Path]:
     comparison = _jerk_comparison(out_dir, runs)
     if comparison is not None:
         out.append(comparison)
+    for scenario in ("sim3-param", "sim3-noise"):
+        pickup = _pickup_comparison(out_dir, runs, scenario)
+        if pickup is not None:
+            out.append(pickup)
     return out

@@ -101,6 +101,37 @@ def sim2_table(runs: Sequence[Run]) -> list[str]:
     return _markdown(header, rows) if rows else []
 
 
+def sim3_table(runs: Sequence[Run]) -> list[str]:
+    """Condition 3: angle tracking of the pickup per strategy (Fig. 16/17 figures)."""
+    rows = []
+    for scenario in ("sim3-param", "sim3-noise"):
+        for strategy in paper.STRATEGIES:
+            run = _find(runs, scenario, strategy)
+            if run is None or not run.get("actuator"):
+                continue
+            a = run["actuator"]
+            shift = _single_shift(run)
+            rows.append(
+                [
+                    scenario,
+                    strategy,
+                    _fmt(a["rmse_rad"], 3),
+                    _fmt(a["max_abs_error_rad"], 3),
+                    _fmt(a["overshoot_rad"], 3),
+                    _fmt(shift.get("t1_t2_ms") if shift else None),
+                ]
+            )
+    header = [
+        "scenario",
+        "strategy",
+        "angle RMSE rad",
+        "max abs error rad",
+        "overshoot rad",
+        "pickup t1~t2 ms",
+    ]
+    return _markdown(header, rows) if rows else []
+
+
 def sweep_table(
     runs: Sequence[Run],
     scenario: str,
@@ -244,6 +275,18 @@ def build_markdown(metrics: Mapping[str, Any], plots: Sequence[str] = ()) -> str
     sim2 = sim2_table(runs)
     if sim2:
         lines += ["## Simulation condition 2 (heavy and light climbing)", "", *sim2, ""]
+    sim3 = sim3_table(runs)
+    if sim3:
+        lines += [
+            "## Simulation condition 3 (pickup with disturbances, Fig. 16/17)",
+            "",
+            "The paper gives these as figures only: SMC-ADRC keeps its tracking, PID "
+            "overshoots (parameters -10 %) and oscillates (noise). Error against the "
+            "expected curve: from the angle at t1 towards neutral at 200 rad/s.",
+            "",
+            *sim3,
+            "",
+        ]
     for scenario, title, reference in (
         ("bench-accel", "Bench test, accelerating upshifts (Tables 4-6)", paper.TABLES_4_6),
         ("bench-decel", "Bench test, decelerating downshifts (no table in the paper)", None),

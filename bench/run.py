@@ -27,7 +27,7 @@ from bench.logread import read_log
 from bench.node import BenchNode
 from bench.processes import ChildSet
 from bench.recorder import Recorder
-from bench.scenarios import Scenario
+from bench.scenarios import Pickup, Scenario
 from dbc import database
 from dbc.errors import BusLayerError, LockstepError
 from dbc.runtime import LockstepParticipant, RealtimeLoop, RuntimeStats, StopFlag, run_inproc
@@ -174,6 +174,10 @@ def run_one(
     log = read_log(log_path, contract, analysis.ANALYSIS_MESSAGES)
     trace = analysis.daq_trace(log)
     shift_list = [s.as_json() for s in analysis.shifts(log, contract, trace)]
+    actuator = None
+    if isinstance(scenario, Pickup):
+        tracking = analysis.actuator_tracking(log, Pickup.REFERENCE_RATE_RAD_S)
+        actuator = tracking.as_json() if tracking is not None else None
     e2e = sum(log.rejected.values())
     sim_time = (stats.ticks if stats else bench.last_tick + 1) / 1000.0
     interrupted = bool(stop) or (stats.interrupted if stats else False)
@@ -192,6 +196,7 @@ def run_one(
         deadline_misses=deadline_misses,
         valid=error is None and not interrupted and deadline_misses == 0,
         shifts=shift_list,
+        actuator=actuator,
         log=str(log_path.relative_to(out_dir)),
         interrupted=interrupted,
         error=error,

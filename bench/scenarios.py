@@ -47,6 +47,7 @@ class BenchCommand:
     mass_kg: float = 25_000.0
     grade_deg: float = 0.0
     extra_load_nm: float = 0.0
+    disengage: bool = False  # TC1 DisengageDrivelineRequest: shift to neutral
 
 
 @dataclass(frozen=True)
@@ -219,6 +220,43 @@ class GearSweep(Scenario):
         )
 
 
+class Pickup(Scenario):
+    """Simulation condition 3: a pickup (4th to neutral, the shift motor turning
+    about 10 rad) requested by TC1's disengage request, with the actuator's
+    parameters scaled and/or white noise on the shift resistance (plant settings).
+    The motor angle is compared with the expected curve :data:`REFERENCE_RATE_RAD_S`."""
+
+    #: the expected curve of the angle: from its value at t1 towards neutral at this
+    #: rate, rad/s (the rate of the position reference both closed loops track)
+    REFERENCE_RATE_RAD_S = 200.0
+
+    def __init__(self, settings: Settings, request_ms: int = 500) -> None:
+        super().__init__(settings)
+        self.request_ms = request_ms
+
+    def plant_settings(self) -> dict[str, str]:
+        out = super().plant_settings()
+        out.update(gear="4", vehicle_speed_kmh="40", engine_on="true")
+        return out
+
+    def update(self, obs: Observation) -> BenchCommand:
+        disengage = obs.t_ms >= self.request_ms
+        finished = (
+            disengage
+            and obs.current_gear == 0
+            and obs.tcu_phase == PHASE_IDLE
+            and obs.shift_number > 0
+        )
+        end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
+        return self._command(
+            run_state=RUN_END if end else RUN_RUN,
+            drive_mode=MODE_HYBRID,
+            driver_torque_nm=self.settings.torque_demand_nm,
+            requested_gear=4,
+            disengage=disengage,
+        )
+
+
 @dataclass(frozen=True)
 class ScenarioSpec:
     """A named scenario: defaults and a factory."""
@@ -228,6 +266,10 @@ class ScenarioSpec:
     defaults: Settings
     build: Callable[[Settings], Scenario]
     parts: tuple[str, ...] = field(default_factory=tuple)  # for composite scenarios
+
+
+def _sim3(s: Settings) -> Scenario:
+    return Pickup(s)
 
 
 def _sim1(s: Settings) -> Scenario:
@@ -293,6 +335,19 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             "4->5 upshift climbing 5 deg, 9.2 t (condition 2)",
             Settings(mass_kg=9_200.0, grade_deg=5.0, torque_demand_nm=1000.0),
             _sim2,
+        ),
+        ScenarioSpec(
+            "sim3-param",
+            "pickup of about 10 rad, actuator parameters -10 %, white noise on the shift "
+            "resistance (condition 3, Fig. 16)",
+            Settings(actuator_scale=0.9, shift_noise_std_n=100.0, torque_demand_nm=400.0),
+            _sim3,
+        ),
+        ScenarioSpec(
+            "sim3-noise",
+            "the same pickup with the noise only (condition 3, Fig. 17)",
+            Settings(shift_noise_std_n=100.0, torque_demand_nm=400.0),
+            _sim3,
         ),
         ScenarioSpec(
             "bench-accel",

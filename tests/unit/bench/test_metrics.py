@@ -140,3 +140,10 @@ def test_tracking_metrics() -> None:
     assert m.max_abs_error_rad == pytest.approx(10.0)
     expected_rmse = math.sqrt(np.mean((angle - reference) ** 2))
     assert m.rmse_rad == pytest.approx(expected_rmse)
+
+
+def test_a_shift_to_neutral_ends_with_its_pickup() -> None:
+    records = [PhaseRecord(t, p, 1, 4, 0, 0) for t, p in [(0, 0), (500, 1), (560, 2), (620, 0)]]
+    (marks,) = shift_marks(records)
+    assert marks.completed and (marks.t1, marks.t2, marks.t4) == (560, 620, 620)
+    assert marks.t3 is None and marks.t3e is None
