@@ -124,7 +124,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         stop.restore()
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
     del built
-    report = write_report(out, plots=not args.no_plots)
+    try:
+        report = write_report(out, plots=not args.no_plots)
+    except (OSError, ValueError, KeyError) as exc:  # the metrics are written already
+        print(f"bench run: the report failed: {exc!r}", file=sys.stderr)
+        report = out / "report.md"
+        status = status or 1
     print(build_markdown(metrics))
     print(f"results: {out}/metrics.json, {report}, logs under {out}/logs")
     if stop:
@@ -200,11 +205,24 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="rebuild report.md and plots from a run folder")
     report.add_argument("dir", type=Path)
     report.add_argument("--no-plots", action="store_true")
-    for name, text in (
-        ("identify", "excitation run over the bus -> subspace predictor file"),
-        ("tune", "evolutionary tuning of the ESO and PID gains"),
-    ):
-        sub.add_parser(name, help=f"{text} (not built yet)")
+    tune = sub.add_parser(
+        "tune",
+        help="evolutionary tuning (differential_evolution, one budget) of the pid "
+        "gains and the imsr ESO gains",
+        add_help=False,
+    )
+    tune.add_argument("what", choices=["pid", "eso", "all"], nargs="?", default="all")
+    tune.add_argument(
+        "rest",
+        nargs=argparse.REMAINDER,
+        help="options of python -m tcu.tune_pid / tcu.tune_imsr (--check, ...)",
+    )
+    identify = sub.add_parser(
+        "identify", help="excitation experiment -> subspace predictor file for imsr", add_help=False
+    )
+    identify.add_argument(
+        "rest", nargs=argparse.REMAINDER, help="options of python -m tcu.identify (--out FILE, ...)"
+    )
     return parser
 
 
@@ -219,6 +237,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         if args.command == "run":
             return _cmd_run(args)
+        if args.command == "tune":
+            from tcu import tune_imsr, tune_pid
+
+            status = 0
+            if args.what in ("pid", "all"):
+                status |= tune_pid.main(args.rest)
+            if args.what in ("eso", "all"):
+                status |= tune_imsr.main(args.rest)
+            return status
+        if args.command == "identify":
+            try:
+                from tcu import identify
+            except ImportError:
+                print("bench identify: not built yet (tcu/identify.py, issue 5)", file=sys.stderr)
+                return 2
+            return int(identify.main(args.rest))
         if args.command == "log-export":
             from bench.export import export_log
 

@@ -92,6 +92,74 @@ class SyncLqCalibration:
 
 
 @dataclass(frozen=True, slots=True)
+class TorqueMpcCalibration:
+    """Data-driven MPC of torque unload and recovery (section 3.1, eq. 12-16) [C].
+
+    Reasoning (docs/imsr.md, "MPC calibration"):
+
+    * sample time 5 ms: MG1_CMD and CLU_CMD are sent every 5 ms, so a faster MPC
+      could not act more often on two of its three inputs; the output is held between
+      samples (TSC1 every 10 ms takes every second value);
+    * future horizon 10 (50 ms): longer than the engine's 20 ms delay + 20 ms lag and
+      the clutch's hydraulic lag, so the predictor sees every input act; past horizon
+      6 (30 ms) covers the same delays in the data;
+    * ridge 1e-5 (relative): the quantized data make the normal matrix ill conditioned;
+      of 1e-6..1e-2 it is the largest whose held-out input-torque fit is within 1 % of the
+      best (docs/imsr.md);
+    * weights in scaled units (10 rad/s of slip, 100 Nm of input torque, 1000 Nm of
+      input): the output weights make 1 rad/s of slip error cost as much as 10 Nm of
+      input torque error; the increment weight is set so that a 100 Nm step of one
+      input per sample costs as much as a 10 Nm output error over the horizon, i.e. the
+      MPC prefers moving the inputs to leaving an error (``r`` = 10);
+    * slip weight 9: 1 rad/s of slip left over the 50 ms horizon is the engine torque
+      ``J_e / 0.05 s`` = 30 Nm that would close it, so 1 rad/s weighs as 30 Nm of input
+      torque: ``w_slip 0.1^2 = w_T 0.3^2``;
+    * jerk bound (the "additional constraints" of eq. 15): in gear the vehicle's
+      acceleration is ``T_in i_g i_fd / (r_w m)`` quasi-statically, so a jerk limit
+      ``j`` is an input torque rate ``j r_w m / (i_g i_fd)`` (8.2 kNm/s in 4th, 11.4
+      in 5th at 25 t for 5 m/s^3; the ramps of ``none`` unload at 12 kNm/s and measured
+      6.9 m/s^3 against the 7.3 quasi-static). ``j`` = 5 m/s^3 is half the 10 m/s^3
+      comfort limit the paper cites, the other half left to the driveline shuffle;
+    * slip reference: first order from the present slip to zero with time constant
+      ``slip_time_constant_s`` (the engine, once running, can follow 60 ms: its
+      response is 40 ms).
+    """
+
+    sample_ms: int = 5
+    past: int = 6
+    future: int = 10
+    ridge: float = 1e-5
+    #: Output weights (scaled: slip per 10 rad/s, input torque per 100 Nm).
+    slip_weight: float = 9.0
+    torque_weight: float = 1.0
+    #: Input increment weights (scaled: per 1000 Nm): engine, clutch, EM. Clutch and
+    #: EM 10 (the rule above); the engine 10 times more: its torque rises with a 60 ms
+    #: lag plus the turbocharger's boost lag (0.25-0.6 s at low speed), beyond the
+    #: 50 ms horizon, so the predictor's engine gain is its least reliable part (the
+    #: locked point's input-torque fit is 77 %, the slipping point's 99.7 %).
+    increment_weights: tuple[float, float, float] = (100.0, 10.0, 10.0)
+    #: Jerk bound, m/s^3, and the nominal vehicle mass it is converted with [N]
+    #: (Table 2: 25 t).
+    jerk_limit_m_s3: float = 5.0
+    nominal_mass_kg: float = 25_000.0
+    #: Band of the input torque around its rate-limited reference (eq. 15 y bounds), Nm.
+    torque_band_nm: float = 150.0
+    #: Slip reference time constant, s.
+    slip_time_constant_s: float = 0.06
+    #: Largest input increment per sample, Nm (engine, clutch capacity, EM): the EM
+    #: and clutch can move 600 Nm in 50 ms; the engine request is kept to 200 Nm per
+    #: sample (its 40 ms response makes larger steps useless).
+    du_max_nm: tuple[float, float, float] = (200.0, 300.0, 300.0)
+    #: Recovery: slip below this the clutch capacity ramps to lock, rad/s (the
+    #: supervisor's start_lock_slip_rpm, 60 rpm).
+    lock_slip_rad_s: float = 6.3
+    #: The slip reference aims this far past zero, rad/s, so that the slip crosses zero
+    #: and the clutch locks (an exponential to zero would only approach it): 2 rad/s,
+    #: 19 rpm, a tenth of the slip the clutch ECU reports as slipping.
+    lock_overshoot_rad_s: float = 2.0
+
+
+@dataclass(frozen=True, slots=True)
 class ImsrParams:
     """All IMSR calibration."""
 
@@ -99,3 +167,7 @@ class ImsrParams:
     eso: EsoGains = field(default_factory=EsoGains)
     smc: SmcCalibration = field(default_factory=SmcCalibration)
     sync: SyncLqCalibration = field(default_factory=SyncLqCalibration)
+    torque_mpc: TorqueMpcCalibration = field(default_factory=TorqueMpcCalibration)
+    #: Predictor file of the torque MPC; ``None``: the shipped
+    #: ``tcu/data/spc_predictor.npz`` (:func:`tcu.identify.load_predictors`).
+    predictor_path: str | None = None

@@ -12,6 +12,9 @@ Cost (eq. 14): ``(Ref - Y)' Q (Ref - Y) + du' La du`` = ``1/2 du' P du + q' du``
 The QP's matrices are built once (sparse, for OSQP); each step only ``q``, ``l``,
 ``u`` change, the solver is warm-started. A QP that is not solved returns ``None`` and
 is counted (:attr:`DataDrivenMpc.failures`); the caller falls back to a safe ramp.
+Bounds may be given per call (:meth:`DataDrivenMpc.solve`'s ``limits``; the y bounds
+also over the whole horizon), as the torque MPC's change with speed and stage
+(:mod:`tcu.imsr.torque_mpc`).
 """
 
 from __future__ import annotations
@@ -44,6 +47,9 @@ class DataDrivenMpc:
     :param q_weights: output weights (l,).
     :param r_weights: input-increment weights (m,).
     :param limits: bounds of eq. 15.
+    :param eps: OSQP's absolute and relative tolerance.
+    :param max_iter: OSQP's iteration limit (a real-time budget: beyond it the QP
+        counts as unsolved).
     """
 
     def __init__(
@@ -52,6 +58,8 @@ class DataDrivenMpc:
         q_weights: np.ndarray,
         r_weights: np.ndarray,
         limits: MpcLimits,
+        eps: float = 1e-7,
+        max_iter: int = 4000,
     ) -> None:
         pr = predictor
         f, m, lo = pr.future, pr.inputs, pr.outputs
@@ -72,11 +80,12 @@ class DataDrivenMpc:
             sp.csc_matrix(np.triu(self.p)), np.zeros(n), sp.csc_matrix(self.a),
             -np.ones(self.a.shape[0]), np.ones(self.a.shape[0]),
             verbose=False, warm_starting=True, polishing=False,
-            eps_abs=1e-7, eps_rel=1e-7, max_iter=4000,
+            eps_abs=eps, eps_rel=eps, max_iter=max_iter,
         )
 
     def qp_vectors(
-        self, y_now: np.ndarray, w_p: np.ndarray, u_prev: np.ndarray, reference: np.ndarray
+        self, y_now: np.ndarray, w_p: np.ndarray, u_prev: np.ndarray, reference: np.ndarray,
+        limits: MpcLimits | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """``q``, ``l``, ``u`` of this step and the free response ``F``.
 
@@ -84,19 +93,28 @@ class DataDrivenMpc:
         :param w_p: past increments (p*(l+m),).
         :param u_prev: inputs applied last step (m,).
         :param reference: output reference over the horizon (f*l,).
+        :param limits: this step's bounds instead of the constructor's; each field per
+            step (length m or l, repeated over the horizon) or, for ``y_min`` and
+            ``y_max``, over the whole horizon (length f*l).
         """
         f = self.predictor.future
-        lim = self.limits
+        lim = limits if limits is not None else self.limits
         free = np.tile(y_now, f) + self.s_y @ (self.predictor.l_w @ w_p)
         q = self._gq2 @ (free - reference)
         lower = np.concatenate([np.tile(lim.du_min, f), np.tile(lim.u_min - u_prev, f),
-                                np.tile(lim.y_min, f) - free])
+                                self._horizon(lim.y_min) - free])
         upper = np.concatenate([np.tile(lim.du_max, f), np.tile(lim.u_max - u_prev, f),
-                                np.tile(lim.y_max, f) - free])
+                                self._horizon(lim.y_max) - free])
         return q, lower, upper, free
 
+    def _horizon(self, bound: np.ndarray) -> np.ndarray:
+        b = np.asarray(bound, float)
+        return b if b.size == self.predictor.future * self.predictor.outputs else np.tile(
+            b, self.predictor.future)
+
     def solve(
-        self, y_now: np.ndarray, w_p: np.ndarray, u_prev: np.ndarray, reference: np.ndarray
+        self, y_now: np.ndarray, w_p: np.ndarray, u_prev: np.ndarray, reference: np.ndarray,
+        limits: MpcLimits | None = None,
     ) -> np.ndarray | None:
         """Optimal future increments (f*m,), or ``None`` (counted) if not solved.
 
@@ -104,8 +122,9 @@ class DataDrivenMpc:
         :param w_p: past increments.
         :param u_prev: inputs applied last step.
         :param reference: output reference over the horizon (f*l,).
+        :param limits: this step's bounds (see :meth:`qp_vectors`).
         """
-        q, lower, upper, _ = self.qp_vectors(y_now, w_p, u_prev, reference)
+        q, lower, upper, _ = self.qp_vectors(y_now, w_p, u_prev, reference, limits)
         self._solver.update(q=q, l=np.maximum(lower, -1e30), u=np.minimum(upper, 1e30))
         result = self._solver.solve(raise_error=False)  # an unsolved QP is counted, not raised
         self.solves += 1

@@ -11,8 +11,8 @@ future horizon ``f``, on the increments ``du(k) = u(k) - u(k-1)``, ``dy`` likewi
 row block by row block so that ``L_u`` is causal (``dy(k+i)`` depends on
 ``du(k..k+i-1)`` only: block lower triangular).
 
-Not done yet (see docs/imsr.md): the excitation experiment on the plant, the shipped
-predictor file and its loading by the TCU.
+The excitation experiment on the plant, the shipped predictor file and its loader are
+in :mod:`tcu.identify`.
 """
 
 from __future__ import annotations

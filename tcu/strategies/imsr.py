@@ -1,7 +1,8 @@
 """Strategy ``imsr``: the paper's integrated multistage robust shift control.
 
-* TORQUE_UNLOAD and TORQUE_RECOVERY: data-driven MPC (:mod:`tcu.imsr.mpc`) when a
-  predictor file is shipped and loads, else the ramps of ``none``
+* TORQUE_UNLOAD and TORQUE_RECOVERY: data-driven MPC (:mod:`tcu.imsr.torque_mpc`)
+  when the predictor file (:func:`tcu.identify.load_predictors`) loads, else the
+  ramps of ``none``
   (:class:`tcu.strategies.none.TorqueUnloadRamps`, ``TorqueRecoveryRamps``);
 * PICKUP and ENGAGE: sliding-mode ADRC on the extended state observer
   (:mod:`tcu.imsr.smc_adrc`);
@@ -11,24 +12,37 @@
 
 from __future__ import annotations
 
+import logging
+
+from tcu.identify import load_predictors
 from tcu.imsr.smc_adrc import EngageSmc, PickupSmc, PositionSmcAdrc
 from tcu.imsr.sync_lq import LqSpeedControl, SpeedSyncLq
+from tcu.imsr.torque_mpc import build_torque_controllers
 from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
 from tcu.sequencer import Phase
 from tcu.strategies.base import PhaseController, Strategy, StrategyId
 from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
 
+_LOG = logging.getLogger(__name__)
+
 
 def torque_controllers(
     params: TcuParams, imsr: ImsrParams
 ) -> tuple[PhaseController, PhaseController]:
-    """Unload and recovery controllers: the MPC if available, else the ramps.
+    """Unload and recovery controllers: the MPC on the predictor file
+    (``imsr.predictor_path``, default the shipped one) if it loads, else the ramps
+    (the reason is logged).
 
     :param params: TCU parameters.
     :param imsr: IMSR parameters.
     """
-    return TorqueUnloadRamps(params), TorqueRecoveryRamps(params)
+    try:
+        predictors = load_predictors(imsr.predictor_path)
+    except (OSError, ValueError, KeyError) as exc:
+        _LOG.warning("imsr: no torque MPC (%s), unload and recovery use the ramps", exc)
+        return TorqueUnloadRamps(params), TorqueRecoveryRamps(params)
+    return build_torque_controllers(params, imsr, predictors)
 
 
 def build(params: TcuParams, imsr: ImsrParams | None = None) -> Strategy:
