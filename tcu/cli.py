@@ -24,10 +24,15 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--strategy",
         choices=STRATEGIES,
-        default="pid",
-        help="shift control strategy (default pid; imsr is not built yet)",
+        default="imsr",
+        help="shift control strategy (default imsr, the paper's)",
     )
-    parser.add_argument("--predictor", help="subspace predictor file for imsr (default: shipped)")
+    parser.add_argument(
+        "--predictor",
+        metavar="FILE",
+        help="subspace predictor file of imsr's torque MPC (default: the shipped "
+        "tcu/data/spc_predictor.npz; make another with bench identify --out FILE)",
+    )
     parser.add_argument(
         "--command-source",
         action="append",
@@ -56,7 +61,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         unknown = [n for n in args.command_source if n not in contract.node_address]
         if unknown:
             parser.error(f"unknown node {unknown[0]!r}; valid: {', '.join(contract.node_address)}")
-    node = TcuNode(contract, args.strategy, command_sources=args.command_source)
+    if args.predictor is not None:
+        if args.strategy != "imsr":
+            parser.error("--predictor is for --strategy imsr")
+        from tcu.identify import load_predictors
+
+        try:
+            load_predictors(args.predictor)
+        except (OSError, ValueError, KeyError) as exc:
+            print(f"tcu: cannot use predictor {args.predictor}: {exc}", file=sys.stderr)
+            return EXIT_FAILED
+    node = TcuNode(
+        contract, args.strategy, command_sources=args.command_source, predictor=args.predictor
+    )
     status, _ = run_node("tcu", contract, node, args, master=False)
     return status
 

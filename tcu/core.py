@@ -54,6 +54,7 @@ from tcu.strategies.base import (
     PhaseInputs,
     RunState,
     ShiftContext,
+    Strategy,
     StrategyId,
     TcuInputs,
     TorqueSplit,
@@ -161,9 +162,17 @@ class TcuCore:
     :raises tcu.strategies.StrategyUnavailableError: for an unknown or unbuilt strategy.
     """
 
-    def __init__(self, params: TcuParams | None = None, strategy_name: str = "pid") -> None:
+    def __init__(
+        self,
+        params: TcuParams | None = None,
+        strategy_name: str = "pid",
+        strategy: Strategy | None = None,
+    ) -> None:
         self.params = params or TcuParams()
-        self.strategy = make_strategy(strategy_name, self.params)
+        #: a prebuilt strategy (e.g. imsr with another predictor file) wins over the name
+        self.strategy = (
+            strategy if strategy is not None else make_strategy(strategy_name, self.params)
+        )
         self.supervisor = Supervisor(self.params)
         self._log: list[ShiftRecord] = []
         self.reset()

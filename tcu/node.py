@@ -126,6 +126,7 @@ class TcuNode(CanNode):
     :param strategy: ``none`` or ``pid``.
     :param command_sources: DBC nodes allowed to send TC1 and BENCH_CTRL (default:
         the DBC's senders, the bench).
+    :param predictor: imsr only: the subspace predictor file (default: the shipped one).
     :raises ValueError: for a strategy that is not available.
     """
 
@@ -135,6 +136,7 @@ class TcuNode(CanNode):
         strategy: str,
         params: TcuParams | None = None,
         command_sources: Collection[str] | None = None,
+        predictor: str | None = None,
     ) -> None:
         if strategy not in AVAILABLE_STRATEGIES:
             raise ValueError(
@@ -146,7 +148,13 @@ class TcuNode(CanNode):
             allowed = {"TC1": list(command_sources), "BENCH_CTRL": list(command_sources)}
         super().__init__(contract, ["TCU"], CONSUMES, allowed_senders=allowed)
         self.strategy = strategy
-        self.core = TcuCore(params, strategy)
+        built = None
+        if strategy == "imsr" and predictor is not None:
+            from tcu.imsr_params import ImsrParams
+            from tcu.strategies import imsr
+
+            built = imsr.build(params or TcuParams(), ImsrParams(predictor_path=predictor))
+        self.core = TcuCore(params, strategy, strategy=built)
         self.reference_torque_nm = contract.reference_torque_nm()
         self._latest: dict[str, Mapping[str, float]] = {}
         self._last_rejected = 0
