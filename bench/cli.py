@@ -109,6 +109,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         attach=args.attach,
                         port=args.port,
                         lockstep_timeout_s=args.lockstep_timeout,
+                        join_timeout_s=args.join_timeout,
                     )
                 except RunError as exc:
                     print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
@@ -188,6 +189,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=2.0,
         metavar="S",
         help="seconds of wall time a node may stay silent in lockstep (default 2)",
+    )
+    run.add_argument(
+        "--join-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds for the nodes to start and join the lockstep (default 30)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

@@ -30,7 +30,14 @@ from bench.recorder import Recorder
 from bench.scenarios import Pickup, Scenario
 from dbc import database
 from dbc.errors import BusLayerError, LockstepError
-from dbc.runtime import LockstepParticipant, RealtimeLoop, RuntimeStats, StopFlag, run_inproc
+from dbc.runtime import (
+    JOIN_TIMEOUT_S,
+    LockstepParticipant,
+    RealtimeLoop,
+    RuntimeStats,
+    StopFlag,
+    run_inproc,
+)
 from dbc.transport import (
     DEFAULT_UDP_GROUP,
     DEFAULT_UDP_PORT,
@@ -114,6 +121,7 @@ def run_one(
     stop: StopFlag | None = None,
     on_tick: Callable[[int], None] | None = None,
     lockstep_timeout_s: float = 2.0,
+    join_timeout_s: float = JOIN_TIMEOUT_S,
     attach: bool = False,
     port: int | None = None,
 ) -> RunResult:
@@ -163,6 +171,7 @@ def run_one(
                 lockstep_timeout_s,
                 attach,
                 port,
+                join_timeout_s,
             )
     except (BusLayerError, LockstepError) as exc:
         error = str(exc)
@@ -220,6 +229,7 @@ def _run_processes(
     lockstep_timeout_s: float,
     attach: bool = False,
     port: int | None = None,
+    join_timeout_s: float = JOIN_TIMEOUT_S,
 ) -> tuple[RuntimeStats, int, int]:
     if transport == "udp" and attach:
         group = channel or DEFAULT_UDP_GROUP
@@ -234,7 +244,15 @@ def _run_processes(
         chan = channel or "vcan0"
         bus_args = ["--interface", "socketcan", "--channel", chan]
         config = resolve("socketcan", chan)
-    common = [*bus_args, "--clock", clock, "--lockstep-timeout", f"{lockstep_timeout_s:g}"]
+    common = [
+        *bus_args,
+        "--clock",
+        clock,
+        "--lockstep-timeout",
+        f"{lockstep_timeout_s:g}",
+        "--join-timeout",
+        f"{join_timeout_s:g}",
+    ]
     stats_dir = out_dir / "logs" / f"{scenario_name}-{strategy}"
     sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
     bus = open_bus(config)  # before the children start: the bench hears everything
@@ -270,6 +288,7 @@ def _run_processes(
             bench,
             bench.period_ms,
             timeout_s=lockstep_timeout_s,
+            join_timeout_s=join_timeout_s,
             stop=stop,
             on_tick=on_tick,
             watchdog=watchdog,
