@@ -58,11 +58,11 @@ RUN_TIMEOUT_S = 600
 #: SocketCAN delivers a frame to its receivers' sockets one after another, in
 #: the softirq of the CPU that sent it; a receiver on another CPU can wake on
 #: SIM_SYNC(k) and send its own frames of tick k, which then reach a third
-#: node's socket before that frame does (seen 1 run in 4-6 with 2 vCPUs under
-#: emulation, whose vCPUs stall for milliseconds). That third node then steps
-#: tick k having seen them, unlike inproc. On one CPU the order is total.
-#: HEVAMT_VCAN_ONE_CPU=0 runs on all CPUs (to reproduce that).
-ONE_CPU = os.environ.get("HEVAMT_VCAN_ONE_CPU", "1") != "0"
+#: node's socket before SIM_SYNC(k) does. The runtime copes (a participant holds
+#: another participant's frames until that one's SIM_ACK and applies them only
+#: after its own step: dbc.runtime.LockstepParticipant), so 2 vCPUs are the
+#: default; HEVAMT_VCAN_ONE_CPU=1 takes one CPU (slower, a total order).
+ONE_CPU = os.environ.get("HEVAMT_VCAN_ONE_CPU", "0") == "1"
 
 
 def _vcan_vm() -> Path:
