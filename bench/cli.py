@@ -110,6 +110,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
                         port=args.port,
                         lockstep_timeout_s=args.lockstep_timeout,
                         join_timeout_s=args.join_timeout,
+                        miss_budget=args.miss_budget,
                     )
                 except RunError as exc:
                     print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
@@ -196,6 +197,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=30.0,
         metavar="S",
         help="seconds for the nodes to start and join the lockstep (default 30)",
+    )
+    run.add_argument(
+        "--miss-budget",
+        type=int,
+        default=0,
+        metavar="N",
+        help="realtime: deadline misses (ticks > 0.5 ms late, all nodes) a run "
+        "may have and stay valid (default 0)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

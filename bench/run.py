@@ -124,8 +124,12 @@ def run_one(
     join_timeout_s: float = JOIN_TIMEOUT_S,
     attach: bool = False,
     port: int | None = None,
+    miss_budget: int = 0,
 ) -> RunResult:
     """Run one scenario with one strategy; write its log; compute its metrics.
+
+    A realtime run whose deadline misses (all nodes) exceed ``miss_budget`` is
+    marked invalid.
 
     :raises RunError: a node died or went silent, or the bus could not be opened.
     """
@@ -203,7 +207,7 @@ def run_one(
         e2e_errors=e2e,
         timeouts=timeouts,
         deadline_misses=deadline_misses,
-        valid=error is None and not interrupted and deadline_misses == 0,
+        valid=error is None and not interrupted and deadline_misses <= miss_budget,
         shifts=shift_list,
         actuator=actuator,
         log=str(log_path.relative_to(out_dir)),
