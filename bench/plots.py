@@ -52,6 +52,7 @@ def _run_figure(log_path: Path, title: str, out: Path) -> Path:
     ax = axes[2]
     clu = log.get("CLU_STAT")
     ref = contract.reference_torque_nm()
+    # J1939 percent torque on arrays (the scalar form is dbc.j1939.percent_torque_nm)
     engine_nm = (eec1["ActualEngPercentTorque"] + eec1["ActlEngPrcntTorqueHighRes"]) * ref / 100
     ax.plot(eec1.t_s, engine_nm, label="engine (EEC1)")
     ax.plot(mg1.t_s, mg1["Mg1TorqueActual"], label="EM")

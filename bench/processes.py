@@ -93,6 +93,13 @@ class ChildSet:
                 return child
         return None
 
+    def death_reason(self) -> str | None:
+        """One line naming the first child that exited non-zero, ``None`` if none did."""
+        dead = self.first_dead()
+        if dead is None:
+            return None
+        return f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
+
     def wait(self, timeout_s: float) -> bool:
         """Wait for every child to exit; ``False`` if some still run at the deadline."""
         deadline = time.monotonic() + timeout_s

@@ -278,12 +278,7 @@ def _run_processes(
             ),
         )
 
-        def watchdog() -> str | None:
-            dead = children.first_dead()
-            if dead is None:
-                return None
-            return f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
-
+        watchdog = children.death_reason
         if clock == "realtime":
             return _run_realtime(contract, bus, bench, children, stop, watchdog, stats_dir)
         participant = LockstepParticipant(
@@ -303,19 +298,13 @@ def _run_processes(
                 children.stop()
                 return stats, 0, 0
         except LockstepError as exc:
-            dead = children.first_dead()
-            if dead is not None:
-                raise LockstepError(
-                    f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
-                ) from None
-            raise LockstepError(str(exc)) from None
+            # a node that died says more than the lockstep time-out it caused
+            raise LockstepError(children.death_reason() or str(exc)) from None
         if not children.wait(timeout_s=10.0):
             raise RunError("a node did not exit after the end of the run")
-        dead = children.first_dead()
-        if dead is not None:
-            raise LockstepError(
-                f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
-            )
+        reason = children.death_reason()
+        if reason is not None:
+            raise LockstepError(reason)
     finally:
         children.stop()
         bus.shutdown()
@@ -345,11 +334,9 @@ def _run_realtime(
         children.stop()
     elif not children.wait(timeout_s=10.0):
         raise RunError("a node did not exit after the end of the run")
-    dead = children.first_dead()
-    if dead is not None and not stop:
-        raise LockstepError(
-            f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
-        )
+    reason = children.death_reason()
+    if reason is not None and not stop:
+        raise LockstepError(reason)
     misses = stats.deadline_misses
     for name in ("tcu", "plant-node"):
         path = stats_dir / f"{name}.json"

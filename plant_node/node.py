@@ -33,6 +33,8 @@ import can
 
 from dbc.codec import Decoded
 from dbc.database import Contract
+from dbc.j1939 import percent_torque_nm
+from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import CanNode
 from plant_node.clutch import ClutchMode
 from plant_node.config import PlantConfig
@@ -69,19 +71,6 @@ class BusInputs:
     clu_cmd: Mapping[str, float] | None
     sac_cmd: Mapping[str, float] | None
     bench_ctrl: Mapping[str, float] | None
-
-
-def percent_torque_nm(integer_pct: float, fraction_pct: float, reference_nm: float) -> float:
-    """J1939 torque from its 1 % part (SPN 518/513) and 0.125 % part (SPN 4191/4154)."""
-    return (integer_pct + fraction_pct) * reference_nm / 100.0
-
-
-def split_percent(torque_nm: float, reference_nm: float) -> tuple[float, float]:
-    """Torque as J1939's (1 % part, 0.125 % part), fraction rounded to 0.125 %."""
-    pct = torque_nm / reference_nm * 100.0
-    eighths = round(pct * 8.0)
-    whole, frac = divmod(eighths, 8)  # floor: the fraction is always 0..0.875
-    return float(whole), frac / 8.0
 
 
 def commands_from_bus(inputs: BusInputs, reference_torque_nm: float) -> PlantCommands:

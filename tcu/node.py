@@ -21,6 +21,8 @@ import can
 
 from dbc.codec import Decoded, Reject
 from dbc.database import Contract
+from dbc.j1939 import percent_torque_nm
+from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import CanNode
 from tcu.core import TcuCore, TcuOutputs
 from tcu.params import TcuParams
@@ -77,10 +79,10 @@ def inputs_from_bus(
         return default if values is None else float(values[signal])
 
     valid = {flag: all(alive.get(m, False) for m in messages) for flag, messages in GROUPS.items()}
-    engine_torque = (
-        (sig("EEC1", "ActualEngPercentTorque") + sig("EEC1", "ActlEngPrcntTorqueHighRes"))
-        * reference_torque_nm
-        / 100.0
+    engine_torque = percent_torque_nm(
+        sig("EEC1", "ActualEngPercentTorque"),
+        sig("EEC1", "ActlEngPrcntTorqueHighRes"),
+        reference_torque_nm,
     )
     return TcuInputs(
         engine_speed_rpm=sig("EEC1", "EngSpeed"),
@@ -111,13 +113,6 @@ def inputs_from_bus(
         foreign_source=foreign_source,
         **valid,
     )
-
-
-def split_percent(torque_nm: float, reference_nm: float) -> tuple[float, float]:
-    """Torque as J1939's (1 % part, 0.125 % part); the fraction is 0..0.875 %."""
-    eighths = round(torque_nm / reference_nm * 100.0 * 8.0)
-    whole, frac = divmod(eighths, 8)
-    return float(whole), frac / 8.0
 
 
 class TcuNode(CanNode):
