@@ -30,9 +30,21 @@ J1939_PGN_MASK = "0x03FFFF00"  # match by PGN, whatever the sender's address
 def _decode(log: Path) -> list[str]:
     with log.open() as stdin:
         out = subprocess.run(  # noqa: PLW1510 - the return code is asserted
-            [PY, "-m", "cantools", "decode", "--single-line", "--no-decode-choices",
-             "--frame-id-mask", J1939_PGN_MASK, str(DBC_PATH)],
-            stdin=stdin, capture_output=True, text=True, timeout=300,
+            [
+                PY,
+                "-m",
+                "cantools",
+                "decode",
+                "--single-line",
+                "--no-decode-choices",
+                "--frame-id-mask",
+                J1939_PGN_MASK,
+                str(DBC_PATH),
+            ],
+            stdin=stdin,
+            capture_output=True,
+            text=True,
+            timeout=300,
         )
     assert out.returncode == 0, out.stderr
     return out.stdout.splitlines()
@@ -55,28 +67,87 @@ def test_outside_listener_log_decodes_with_cantools(
     udp_endpoint: tuple[str, int], tmp_path: Path
 ) -> None:
     group, port = udp_endpoint
-    bus = ["--interface", "udp_multicast", "--channel", group, "--port", str(port),
-           "--lockstep-timeout", "20"]
+    bus = [
+        "--interface",
+        "udp_multicast",
+        "--channel",
+        group,
+        "--port",
+        str(port),
+        "--lockstep-timeout",
+        "20",
+    ]
     listener_log = tmp_path / "listener.log"
     listener = subprocess.Popen(
-        [PY, "-m", "can.logger", "-i", "udp_multicast", "-c", group,
-         "--bus-kwargs", f"port={port}", "fd=False", "-f", str(listener_log)],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        [
+            PY,
+            "-m",
+            "can.logger",
+            "-i",
+            "udp_multicast",
+            "-c",
+            group,
+            "--bus-kwargs",
+            f"port={port}",
+            "fd=False",
+            "-f",
+            str(listener_log),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     nodes = [
-        subprocess.Popen([PY, "-m", "tcu.cli", "--strategy", "pid", *bus],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
-        subprocess.Popen([PY, "-m", "plant_node.cli", *bus, "--set", "gear=1",
-                          "--set", "vehicle_speed_kmh=0", "--set", "engine_on=false"],
-                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True),
+        subprocess.Popen(
+            [PY, "-m", "tcu.cli", "--strategy", "pid", *bus],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
+        subprocess.Popen(
+            [
+                PY,
+                "-m",
+                "plant_node.cli",
+                *bus,
+                "--set",
+                "gear=1",
+                "--set",
+                "vehicle_speed_kmh=0",
+                "--set",
+                "engine_on=false",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        ),
     ]
     try:
         time.sleep(1.0)  # the listener must hear the run from its first frame
         run = subprocess.run(  # noqa: PLW1510 - the return code is asserted
-            [PY, "-m", "bench.cli", "run", "--attach", "--scenario", "bench-accel",
-             "--strategy", "pid", "--channel", group, "--port", str(port),
-             "--lockstep-timeout", "20", "--out", str(tmp_path / "run"), "--no-plots"],
-            capture_output=True, text=True, timeout=600,
+            [
+                PY,
+                "-m",
+                "bench.cli",
+                "run",
+                "--attach",
+                "--scenario",
+                "bench-accel",
+                "--strategy",
+                "pid",
+                "--channel",
+                group,
+                "--port",
+                str(port),
+                "--lockstep-timeout",
+                "20",
+                "--out",
+                str(tmp_path / "run"),
+                "--no-plots",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=600,
         )
         assert run.returncode == 0, run.stderr
         for node in nodes:
@@ -102,7 +173,9 @@ def test_outside_listener_log_decodes_with_cantools(
     # the bench's own BLF, exported for other tools, says the same
     blf = tmp_path / "run" / "logs" / "bench-accel-pid.blf"
     export = subprocess.run(  # noqa: PLW1510 - the return code is asserted
-        [PY, "-m", "bench.cli", "log-export", str(blf)], capture_output=True, text=True,
+        [PY, "-m", "bench.cli", "log-export", str(blf)],
+        capture_output=True,
+        text=True,
         timeout=300,
     )
     assert export.returncode == 0, export.stderr
@@ -111,3 +184,63 @@ def test_outside_listener_log_decodes_with_cantools(
     assert sum(1 for _ in can.LogReader(str(blf.with_suffix(".asc")))) == sum(
         1 for _ in can.LogReader(str(blf))
     )
+
+
+def test_can_player_replays_an_exported_log(udp_endpoint: tuple[str, int], tmp_path: Path) -> None:
+    """``python -m can.player`` puts a run's exported candump log back on a bus, frame
+    for frame; the nodes' own parser accepts every one of them."""
+    from bench import scenarios
+    from bench.export import export_log
+    from bench.run import run_one
+    from dbc import database
+    from dbc.codec import Parser
+    from dbc.transport import open_bus, resolve
+
+    run_one("sim1", scenarios.build("sim1", {}), "pid", "inproc", "lockstep", tmp_path, {})
+    blf = tmp_path / "logs" / "sim1-pid.blf"
+    (candump, _) = export_log(blf)
+    sent = list(can.LogReader(str(candump)))
+    group, port = udp_endpoint
+    bus = open_bus(resolve("udp_multicast", group, {"port": port}))
+    try:
+        player = subprocess.Popen(
+            [
+                PY,
+                "-m",
+                "can.player",
+                "-i",
+                "udp_multicast",
+                "-c",
+                group,
+                "--bus-kwargs",
+                f"port={port}",
+                "fd=False",
+                "--ignore-timestamps",
+                str(candump),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        heard = []
+        deadline = time.monotonic() + 120
+        while len(heard) < len(sent) and time.monotonic() < deadline:
+            msg = bus.recv(timeout=5.0)
+            if msg is None:
+                break
+            heard.append(msg)
+        assert player.wait(timeout=60) == 0, player.stderr.read() if player.stderr else ""
+    finally:
+        bus.shutdown()
+    assert [(m.arbitration_id, bytes(m.data)) for m in heard] == [
+        (m.arbitration_id, bytes(m.data)) for m in sent
+    ]
+    contract = database.load()
+    parser = Parser(
+        contract,
+        list(contract.messages),
+        allowed_senders={n: list(contract.node_address) for n in contract.messages},
+    )
+    for i, msg in enumerate(heard):
+        parser.parse(msg, i)
+    assert parser.rejected_total == 0, parser.rejections
