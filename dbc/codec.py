@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import cast
 
 import can
-from cantools.database.can import Message
+from cantools.database.can import Message, Signal
 
 from dbc.database import (
     CHECKSUM_SIGNAL,
@@ -36,7 +36,14 @@ from dbc.database import (
     E2EProfile,
     MessageSpec,
 )
-from dbc.e2e import COUNTER_MODULO, counter_step, data_id_bytes, j1939_tsc1_checksum, message_crc
+from dbc.e2e import (
+    COUNTER_MODULO,
+    counter_step,
+    crc_state,
+    data_id_bytes,
+    j1939_tsc1_checksum,
+    message_crc,
+)
 from dbc.errors import EncodeError
 from dbc.health import MessageHealth
 
@@ -77,32 +84,46 @@ class BitLayout:
                 s.start,
                 (1 << s.length) - 1,
                 (1 << (s.length - 1)) if s.is_signed else 0,
-                s.conversion,
+                s.conversion.scale,
+                s.conversion.offset,
             )
             for s in message.signals
         )
 
     @staticmethod
     def supports(message: Message) -> bool:
+        """True for messages this layout reproduces exactly: little-endian,
+        integer, linear (or identity) conversions, no multiplexing."""
         return not message.is_multiplexed() and all(
-            s.byte_order == "little_endian" and not s.is_float and not s.is_multiplexer
+            s.byte_order == "little_endian"
+            and not s.is_float
+            and not s.is_multiplexer
+            and type(s.conversion).__name__
+            in (
+                "LinearIntegerConversion",
+                "IdentityConversion",
+                "NamedSignalConversion",
+                "LinearConversion",
+            )
             for s in message.signals
         )
 
     def encode(self, values: Mapping[str, float]) -> bytearray:
+        # raw = round((value - offset) / scale): cantools' numeric_scaled_to_raw
         acc = self.padding
-        for name, start, mask, _, conversion in self.fields:
-            acc |= (int(conversion.numeric_scaled_to_raw(values[name])) & mask) << start
+        for name, start, mask, _, scale, offset in self.fields:
+            acc |= (round((values[name] - offset) / scale) & mask) << start
         return bytearray(acc.to_bytes(self.length, "little"))
 
     def decode(self, data: bytes | bytearray) -> dict[str, float]:
+        # value = raw * scale + offset: cantools' raw_to_scaled without choices
         acc = int.from_bytes(data, "little")
         out: dict[str, float] = {}
-        for name, start, mask, sign_bit, conversion in self.fields:
+        for name, start, mask, sign_bit, scale, offset in self.fields:
             raw = (acc >> start) & mask
             if sign_bit and raw & sign_bit:
                 raw -= mask + 1
-            out[name] = cast(float, conversion.raw_to_scaled(raw, False))
+            out[name] = raw * scale + offset
         return out
 
 
@@ -140,12 +161,14 @@ class _E2ELayout:
         "counter_shift",
         "crc_byte",
         "data_id",
+        "data_id_state",
         "profile",
     )
 
     def __init__(self, spec: MessageSpec) -> None:
         self.profile = spec.e2e
         self.data_id = data_id_bytes(spec.pgn)
+        self.data_id_state = crc_state(self.data_id)  # the constant prefix, once
         self.counter_byte = self.counter_shift = 0
         self.crc_byte = self.checksum_byte = self.checksum_shift = 0
         if spec.e2e is E2EProfile.NONE:
@@ -164,7 +187,7 @@ class _E2ELayout:
     def seal(self, arbitration_id: int, data: bytearray) -> None:
         """Write the checksum or CRC into ``data`` (counter already set)."""
         if self.profile is E2EProfile.CRC8_SAE_J1850:
-            data[self.crc_byte] = message_crc(self.data_id, data, self.crc_byte)
+            data[self.crc_byte] = message_crc(self.data_id, data, self.crc_byte, self.data_id_state)
         elif self.profile is E2EProfile.J1939_TSC1:
             mask = 0x0F << self.checksum_shift
             data[self.checksum_byte] &= ~mask & 0xFF
@@ -173,7 +196,9 @@ class _E2ELayout:
 
     def intact(self, arbitration_id: int, data: bytes | bytearray) -> bool:
         if self.profile is E2EProfile.CRC8_SAE_J1850:
-            return data[self.crc_byte] == message_crc(self.data_id, data, self.crc_byte)
+            return data[self.crc_byte] == message_crc(
+                self.data_id, data, self.crc_byte, self.data_id_state
+            )
         if self.profile is E2EProfile.J1939_TSC1:
             got = (data[self.checksum_byte] >> self.checksum_shift) & 0x0F
             return got == j1939_tsc1_checksum(arbitration_id, data)
@@ -183,7 +208,17 @@ class _E2ELayout:
 class _TxMessage:
     """Pre-computed packing data of one message for one sender."""
 
-    __slots__ = ("bits", "e2e", "frame_id", "has_e2e", "message", "name", "ranges", "signal_names")
+    __slots__ = (
+        "bits",
+        "e2e",
+        "frame_id",
+        "has_e2e",
+        "limits",
+        "message",
+        "name",
+        "ranges",
+        "signal_names",
+    )
 
     def __init__(self, spec: MessageSpec, source_address: int) -> None:
         self.name = spec.name
@@ -202,6 +237,8 @@ class _TxMessage:
             for s in spec.message.signals
             if s.name not in reserved
         }
+        #: (signal, low, high) in signal order: what pack() walks per frame
+        self.limits = tuple((n, *self.ranges[n]) for n in self.signal_names)
 
 
 class Packer:
@@ -241,15 +278,13 @@ class Packer:
         except KeyError:
             raise EncodeError(f"unknown message {name!r}") from None
         values: dict[str, float] = {}
-        ranges = tx.ranges
-        for signal in tx.signal_names:
+        for signal, low, high in tx.limits:
             try:
                 value = signals[signal]
             except KeyError:
                 raise EncodeError(f"{name}: missing signal {signal}") from None
             if not math.isfinite(value):
                 raise EncodeError(f"{name}.{signal} is not finite: {value}")
-            low, high = ranges[signal]
             if value < low:
                 value = low
                 self.saturations[(name, signal)] += 1
@@ -296,8 +331,21 @@ class _RxMessage:
         self.ranges = tuple(
             (s.name, float(s.minimum) - abs(s.scale) / 2, float(s.maximum) + abs(s.scale) / 2)
             for s in spec.message.signals
-            if s.minimum is not None and s.maximum is not None
+            if s.minimum is not None and s.maximum is not None and _can_exceed(s)
         )
+
+
+def _can_exceed(signal: Signal) -> bool:
+    """True if some raw value of the signal decodes outside its DBC range (only
+    those signals need a range check on receive)."""
+    if signal.is_signed:
+        raw_low, raw_high = -(1 << (signal.length - 1)), (1 << (signal.length - 1)) - 1
+    else:
+        raw_low, raw_high = 0, (1 << signal.length) - 1
+    ends = (raw_low * signal.scale + signal.offset, raw_high * signal.scale + signal.offset)
+    tolerance = abs(signal.scale) / 2
+    assert signal.minimum is not None and signal.maximum is not None
+    return min(ends) < signal.minimum - tolerance or max(ends) > signal.maximum + tolerance
 
 
 _IGNORED = "ignored"  # a known message this node does not consume

@@ -58,15 +58,28 @@ def data_id_bytes(pgn: int) -> bytes:
     return pgn.to_bytes(3, "little")
 
 
-def message_crc(data_id: bytes, payload: bytes | bytearray, crc_byte: int) -> int:
-    """CRC of ``payload`` with the CRC byte at index ``crc_byte`` left out."""
-    crc = CRC8_INIT
+def crc_state(data: bytes | bytearray, state: int = CRC8_INIT) -> int:
+    """The running CRC register after ``data`` (no final XOR): lets a constant
+    prefix such as the data ID be computed once."""
     table = _CRC8_TABLE
-    for byte in data_id:
+    for byte in data:
+        state = table[state ^ byte]
+    return state
+
+
+def message_crc(
+    data_id: bytes, payload: bytes | bytearray, crc_byte: int, data_id_state: int | None = None
+) -> int:
+    """CRC of the data ID and ``payload`` with the CRC byte at ``crc_byte`` left out.
+
+    :param data_id_state: ``crc_state(data_id)`` if the caller has it already.
+    """
+    crc = crc_state(data_id) if data_id_state is None else data_id_state
+    table = _CRC8_TABLE
+    for byte in payload[:crc_byte]:
         crc = table[crc ^ byte]
-    for i, byte in enumerate(payload):
-        if i != crc_byte:
-            crc = table[crc ^ byte]
+    for byte in payload[crc_byte + 1 :]:
+        crc = table[crc ^ byte]
     return crc ^ CRC8_XOR_OUT
 
 

@@ -586,9 +586,10 @@ class LockstepParticipant:
         #: the other participants' addresses: their frames of tick k end with their
         #: SIM_ACK(k), and are handed over only once this node has stepped k (so a lost
         #: and repeated SIM_SYNC(k) cannot let them in before our step k)
-        self._peers = frozenset(
-            contract.node_address[n] for n in contract.message("SIM_ACK").senders
-        ) - self.own
+        self._peers = (
+            frozenset(contract.node_address[n] for n in contract.message("SIM_ACK").senders)
+            - self.own
+        )
         self._held: dict[int, list[can.Message]] = {}
         self._pending: list[tuple[int, list[can.Message]]] = []
         self._last_tick = -1
