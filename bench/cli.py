@@ -51,7 +51,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         overrides = _parse_sets(args.set)
         names = scenarios.expand(args.scenario or ["bench"])
-        built = {name: scenarios.build(name, overrides) for name in names}
+        for name in names:  # every setting checked before the first run starts
+            scenarios.build(name, overrides)
     except (ValueError, scenarios.ScenarioError) as exc:
         print(f"bench run: {exc}", file=sys.stderr)
         return 2
@@ -125,7 +126,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
     finally:
         stop.restore()
         (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
-    del built
     try:
         report = write_report(out, plots=not args.no_plots)
     except (OSError, ValueError, KeyError) as exc:  # the metrics are written already
