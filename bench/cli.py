@@ -238,14 +238,42 @@ def build_parser() -> argparse.ArgumentParser:
         "identify", help="excitation experiment -> subspace predictor file for imsr", add_help=False
     )
     identify.add_argument(
-        "rest", nargs=argparse.REMAINDER, help="options of python -m tcu.identify (--out FILE, ...)"
+        "rest",
+        nargs=argparse.REMAINDER,
+        help="options of bench identify (--out FILE, --transport, --check, ...; "
+        "bench identify --help)",
     )
     return parser
 
 
+def _delegated(argv: Sequence[str]) -> int | None:
+    """``bench identify ...`` and ``bench tune [pid|eso|all] ...`` hand their options to
+    their own parsers (argparse's REMAINDER does not take options that start the rest)."""
+    if not argv or argv[0] not in ("identify", "tune"):
+        return None
+    rest = list(argv[1:])
+    if argv[0] == "identify":
+        from bench import identify
+
+        return identify.main(rest)
+    from tcu import tune_imsr, tune_pid
+
+    what = rest.pop(0) if rest and rest[0] in ("pid", "eso", "all") else "all"
+    status = 0
+    if what in ("pid", "all"):
+        status |= tune_pid.main(rest)
+    if what in ("eso", "all"):
+        status |= tune_imsr.main(rest)
+    return status
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    given = list(sys.argv[1:] if argv is None else argv)
+    delegated = _delegated(given)
+    if delegated is not None:
+        return delegated
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(given)
     try:
         if args.command == "busload":
             return _cmd_busload(args)
@@ -254,22 +282,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return 2
         if args.command == "run":
             return _cmd_run(args)
-        if args.command == "tune":
-            from tcu import tune_imsr, tune_pid
-
-            status = 0
-            if args.what in ("pid", "all"):
-                status |= tune_pid.main(args.rest)
-            if args.what in ("eso", "all"):
-                status |= tune_imsr.main(args.rest)
-            return status
-        if args.command == "identify":
-            try:
-                from tcu import identify
-            except ImportError:
-                print("bench identify: not built yet (tcu/identify.py, issue 5)", file=sys.stderr)
-                return 2
-            return int(identify.main(args.rest))
         if args.command == "log-export":
             from bench.export import export_log
 

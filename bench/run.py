@@ -45,6 +45,7 @@ from dbc.transport import (
     private_udp_endpoint,
     resolve,
 )
+from tcu.node import TcuNode
 
 TRANSPORTS = ("inproc", "udp", "socketcan")
 CLOCKS = ("lockstep", "realtime")
@@ -52,6 +53,46 @@ CLOCKS = ("lockstep", "realtime")
 
 class RunError(Exception):
     """A run could not be carried out; the message is one line naming the culprit."""
+
+
+@dataclass(frozen=True)
+class TcuLaunch:
+    """How the bench starts the TCU: with a shift strategy, or in its identification
+    mode (``tcu --excite POINT``, :mod:`tcu.excitation`).
+
+    :param strategy: ``none``, ``pid`` or ``imsr``.
+    :param excite: identification mode at this operating point (``slip``, ``locked``).
+    :param excite_seed: seed of the excitation.
+    :param excite_duration_s: length of the excitation, s.
+    """
+
+    strategy: str = "imsr"
+    excite: str | None = None
+    excite_seed: int = 0
+    excite_duration_s: float = 4.0
+
+    @property
+    def label(self) -> str:
+        """Name of the run's log and stats: the strategy, or ``excite``."""
+        return self.strategy if self.excite is None else "excite"
+
+    def argv(self) -> list[str]:
+        """The ``tcu`` flags."""
+        out = ["--strategy", self.strategy]
+        if self.excite is not None:
+            out += ["--excite", self.excite, "--excite-seed", str(self.excite_seed),
+                    "--excite-duration", repr(self.excite_duration_s)]
+        return out
+
+    def node(self, contract: database.Contract) -> TcuNode:
+        """The TCU node for an in-process run."""
+        core = None
+        if self.excite is not None:
+            from tcu.excitation import EXPERIMENTS, ExcitationCore
+
+            core = ExcitationCore(EXPERIMENTS[self.excite], self.excite_duration_s,
+                                  self.excite_seed)
+        return TcuNode(contract, self.strategy, core=core)
 
 
 @dataclass
@@ -112,7 +153,7 @@ def _node_argv(program: str, args: list[str]) -> list[str]:
 def run_one(
     scenario_name: str,
     scenario: Scenario,
-    strategy: str,
+    strategy: str | TcuLaunch,
     transport: str,
     clock: str,
     out_dir: Path,
@@ -129,14 +170,16 @@ def run_one(
     """Run one scenario with one strategy; write its log; compute its metrics.
 
     A realtime run whose deadline misses (all nodes) exceed ``miss_budget`` is
-    marked invalid.
+    marked invalid. ``strategy`` names the TCU's strategy, or says how to start it
+    (:class:`TcuLaunch`).
 
     :raises RunError: a node died or went silent, or the bus could not be opened.
     """
     from plant_node.config import PlantConfig
     from plant_node.node import PlantNode
-    from tcu.node import make_tcu_node
 
+    launch = strategy if isinstance(strategy, TcuLaunch) else TcuLaunch(strategy)
+    strategy = launch.label
     contract = database.load()
     stop = stop if stop is not None else StopFlag()
     log_path = out_dir / "logs" / f"{scenario_name}-{strategy}.blf"
@@ -154,7 +197,7 @@ def run_one(
             if clock != "lockstep":
                 raise RunError("the inproc transport runs in lockstep only")
             plant = PlantNode(contract, config=PlantConfig.from_overrides(plant_settings))
-            tcu = make_tcu_node(contract, strategy)
+            tcu = launch.node(contract)
             all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
             stats = all_stats["PLANT"]
             timeouts = sum(tcu.parser.health.timeouts.values())
@@ -162,7 +205,7 @@ def run_one(
             stats, timeouts, deadline_misses = _run_processes(
                 contract,
                 scenario,
-                strategy,
+                launch,
                 transport,
                 clock,
                 channel,
@@ -220,7 +263,7 @@ def run_one(
 def _run_processes(
     contract: database.Contract,
     scenario: Scenario,
-    strategy: str,
+    launch: TcuLaunch,
     transport: str,
     clock: str,
     channel: str | None,
@@ -257,7 +300,7 @@ def _run_processes(
         "--join-timeout",
         f"{join_timeout_s:g}",
     ]
-    stats_dir = out_dir / "logs" / f"{scenario_name}-{strategy}"
+    stats_dir = out_dir / "logs" / f"{scenario_name}-{launch.label}"
     sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
     bus = open_bus(config)  # before the children start: the bench hears everything
     children = ChildSet(stats_dir)
@@ -268,7 +311,7 @@ def _run_processes(
             "tcu",
             _node_argv(
                 "tcu",
-                ["--strategy", strategy, *common, "--stats-file", str(stats_dir / "tcu.json")],
+                [*launch.argv(), *common, "--stats-file", str(stats_dir / "tcu.json")],
             ),
         )
         children.spawn(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -11,6 +12,7 @@ from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 
 STRATEGIES = ("none", "pid", "imsr")
+EXCITE_POINTS = ("slip", "locked")  # tcu.excitation.EXPERIMENTS (tested)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,6 +42,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="DBC node allowed to send TC1 and BENCH_CTRL (repeatable; "
         "default: the DBC's sender, BENCH)",
     )
+    ident = parser.add_argument_group(
+        "identification mode (bench identify)",
+        "instead of shift control, hold the gear and excite engine, clutch and EM torque "
+        "around an operating point of torque unload/recovery (tcu/excitation.py)",
+    )
+    ident.add_argument("--excite", choices=EXCITE_POINTS, metavar="POINT",
+                       help=f"operating point: {', '.join(EXCITE_POINTS)}")
+    ident.add_argument("--excite-seed", type=int, default=0, metavar="N",
+                       help="seed of the excitation (default 0)")
+    ident.add_argument("--excite-duration", type=float, default=4.0, metavar="S",
+                       help="length of the excitation, s (default 4)")
     add_bus_arguments(parser)
     return parser
 
@@ -71,8 +84,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         except (OSError, ValueError, KeyError) as exc:
             print(f"tcu: cannot use predictor {args.predictor}: {exc}", file=sys.stderr)
             return EXIT_FAILED
+    core = None
+    if args.excite is not None:
+        from tcu.excitation import EXPERIMENTS, ExcitationCore
+
+        if not (math.isfinite(args.excite_duration) and args.excite_duration > 0.0):
+            parser.error(f"--excite-duration must be > 0 s, not {args.excite_duration:g}")
+        core = ExcitationCore(EXPERIMENTS[args.excite], args.excite_duration, args.excite_seed)
     node = TcuNode(
-        contract, args.strategy, command_sources=args.command_source, predictor=args.predictor
+        contract,
+        args.strategy,
+        command_sources=args.command_source,
+        predictor=args.predictor,
+        core=core,
     )
     status, _ = run_node("tcu", contract, node, args, master=False)
     return status

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping
+from typing import Protocol
 
 import can
 
@@ -39,8 +40,7 @@ CONSUMES = (
     "TC1",
     "BENCH_CTRL",
 )
-#: strategies the node can run (``imsr``: its unload/recovery MPC is not wired yet, they
-#: run ``none``'s ramps; see docs/imsr.md)
+#: strategies the node can run
 AVAILABLE_STRATEGIES = ("none", "pid", "imsr")
 #: feedback groups -> the messages that must be alive for the group to be valid
 GROUPS = {
@@ -115,13 +115,21 @@ def inputs_from_bus(
     )
 
 
+class Core(Protocol):
+    """What the node runs each tick: :class:`tcu.core.TcuCore`, or the identification
+    mode :class:`tcu.excitation.ExcitationCore`."""
+
+    def update(self, inputs: TcuInputs, now_ms: int) -> TcuOutputs: ...
+
+
 class TcuNode(CanNode):
     """The TCU node.
 
-    :param strategy: ``none`` or ``pid``.
+    :param strategy: ``none``, ``pid`` or ``imsr``.
     :param command_sources: DBC nodes allowed to send TC1 and BENCH_CTRL (default:
         the DBC's senders, the bench).
     :param predictor: imsr only: the subspace predictor file (default: the shipped one).
+    :param core: run this instead of the shift control (identification mode).
     :raises ValueError: for a strategy that is not available.
     """
 
@@ -132,6 +140,7 @@ class TcuNode(CanNode):
         params: TcuParams | None = None,
         command_sources: Collection[str] | None = None,
         predictor: str | None = None,
+        core: Core | None = None,
     ) -> None:
         if strategy not in AVAILABLE_STRATEGIES:
             raise ValueError(
@@ -149,7 +158,7 @@ class TcuNode(CanNode):
             from tcu.strategies import imsr
 
             built = imsr.build(params or TcuParams(), ImsrParams(predictor_path=predictor))
-        self.core = TcuCore(params, strategy, strategy=built)
+        self.core: Core = core if core is not None else TcuCore(params, strategy, strategy=built)
         self.reference_torque_nm = contract.reference_torque_nm()
         self._latest: dict[str, Mapping[str, float]] = {}
         self._last_rejected = 0
@@ -278,11 +287,3 @@ class TcuNode(CanNode):
                 "TcuFailReason": int(o.fail_reason),
             }
         raise KeyError(f"the TCU does not send {name}")
-
-
-def make_tcu_node(contract: Contract, strategy: str) -> TcuNode:
-    """A TCU node with the shipped parameters.
-
-    :raises ValueError: for a strategy that is not available.
-    """
-    return TcuNode(contract, strategy)

@@ -1,4 +1,7 @@
-"""The identification experiment (tcu.identify) and the shipped predictor file."""
+"""The predictor file (tcu.identify): identification from records, format, shipped file.
+
+The experiment itself runs over the bus: tests/node_pair/test_identify_bus.py.
+"""
 
 from __future__ import annotations
 
@@ -7,58 +10,101 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tcu.excitation import EXPERIMENTS, ExcitationCore, excitation_levels
 from tcu.identify import (
-    EXPERIMENTS,
+    INFO_KEYS,
     META_KEYS,
     OPERATING_POINTS,
+    Record,
     default_predictor_path,
-    held_out_fit,
-    identify_all,
+    identify_records,
     load_predictors,
-    run_experiment,
     save_predictors,
-    scales,
 )
-from tcu.imsr.spc import identify
 from tcu.imsr_params import TorqueMpcCalibration
+from tcu.strategies.base import ClutchMode, EngineOverrideMode, TcuInputs
 
 
-@pytest.mark.parametrize(("name", "min_fit"), [("slip", (60.0, 95.0)), ("locked", (-1e9, 60.0))])
-def test_short_experiment_predicts_held_out_plant_data(
-    name: str, min_fit: tuple[float, float]
-) -> None:
+def _linear_records(n: int = 800, seed: int = 0) -> dict[str, Record]:
+    """Records of a known discrete linear system, y(k+1) = A y(k) + B u(k)."""
+    rng = np.random.default_rng(seed)
+    a = np.array([[0.9, 0.0], [0.1, 0.5]])
+    b = np.array([[2e-3, -2e-3, 1e-3], [0.05, 0.05, 0.05]])
+    out = {}
+    for name in OPERATING_POINTS:
+        u = 1000.0 * excitation_levels(int(rng.integers(1 << 30)), n)
+        y = np.zeros((n, 2))
+        for k in range(n - 1):
+            y[k + 1] = a @ y[k] + b @ u[k]
+        out[name] = Record(u, y, 1.0)
+    return out
+
+
+def test_identify_records_fits_a_linear_system_and_writes_a_loadable_file(
+        tmp_path: Path) -> None:
     cal = TorqueMpcCalibration()
-    rec = run_experiment(EXPERIMENTS[name], 2.0, seed=7, cal=cal)
-    assert rec.regime_ok == 1.0  # slipping (engine above input) / locked throughout
-    u_scale, y_scale = scales()
-    u, y = rec.u / u_scale, rec.y / y_scale
-    cut = int(0.7 * len(u))
-    pred = identify(u[:cut], y[:cut], cal.past, cal.future, cal.ridge)
-    fit = held_out_fit(pred, u[cut:], y[cut:])
-    # 10-step (50 ms) ahead on data the predictor has not seen; the slip is meaningless
-    # when locked (always ~0), the input torque is the output that matters there
-    assert fit[0] >= min_fit[0] and fit[1] >= min_fit[1], fit
-
-
-def test_identify_all_writes_a_loadable_file(tmp_path: Path) -> None:
-    preds, meta = identify_all(duration_s=1.5, seed=3)
+    info = {"seed": 1, "operating_points": {}, "data_source": "a linear system",
+            "command": "pytest", "duration_s": 4.0}
+    preds, meta = identify_records(_linear_records(), cal, info=info)
+    # a noiseless linear system of order 2 < past: the predictor is exact on held-out data
+    for name in OPERATING_POINTS:
+        assert min(meta["fit_percent"][name]) > 99.9, meta["fit_percent"]  # type: ignore[index]
     path = tmp_path / "p.npz"
     save_predictors(path, preds, meta)
     loaded = load_predictors(path)
-    assert set(loaded.predictors) == set(OPERATING_POINTS)
+    assert set(loaded.predictors) == set(OPERATING_POINTS) and loaded.meta["seed"] == 1
     for name in OPERATING_POINTS:
         np.testing.assert_array_equal(loaded.predictors[name].l_u, preds[name].l_u)
     assert path.with_suffix(".json").exists()
 
 
-def test_shipped_predictor_loads_with_complete_metadata() -> None:
+def test_identify_records_refuses_missing_or_short_records() -> None:
+    cal = TorqueMpcCalibration()
+    records = _linear_records()
+    with pytest.raises(ValueError, match="locked"):
+        identify_records({"slip": records["slip"]}, cal)
+    with pytest.raises(ValueError, match="lacks"):
+        identify_records(records, cal, info={"seed": 1})
+    short = {n: Record(r.u[:50], r.y[:50], 1.0) for n, r in records.items()}
+    with pytest.raises(ValueError, match="too short"):
+        identify_records(short, cal, info=dict.fromkeys(INFO_KEYS, 0))
+
+
+def test_excitation_core_timing_levels_and_modes() -> None:
+    op = EXPERIMENTS["locked"]
+    core = ExcitationCore(op, 0.1, seed=4)
+    levels = excitation_levels(4, core.n_samples)
+    assert core.n_samples == 20 and core.end_ms == op.settle_ms + 100
+    assert np.all(np.abs(levels) <= 1.0)
+    # held for 2..8 samples: no level changes twice within two samples
+    changes = np.flatnonzero(np.diff(levels[:, 0]))
+    assert np.all(np.diff(changes) >= 2)
+    inputs = TcuInputs(gear_code=5, engine_speed_rpm=1200.0, input_shaft_speed_rpm=1200.0)
+    outs = [core.update(inputs, t) for t in range(core.end_ms + 10)]
+    first = outs[op.settle_ms]
+    assert first.engine_override_mode is EngineOverrideMode.TORQUE
+    assert first.clutch_mode is ClutchMode.CAPACITY and not first.shift_motor_enable
+    assert first.engine_torque_request_nm == pytest.approx(
+        op.engine_nm + op.engine_amp_nm * levels[0, 0])
+    assert first.em_torque_request_nm == pytest.approx(op.em_nm + op.em_amp_nm * levels[0, 2])
+    # held between samples, centre again after the excitation
+    assert outs[op.settle_ms + 4].engine_torque_request_nm == first.engine_torque_request_nm
+    assert outs[-1].engine_torque_request_nm == op.engine_nm
+    assert [s.t_ms for s in core.samples] == core.sample_times_ms()
+    with pytest.raises(ValueError, match="duration"):
+        ExcitationCore(op, 0.0, seed=0)
+
+
+def test_shipped_predictor_comes_from_the_bus_with_complete_metadata() -> None:
     path = default_predictor_path()
     assert path.exists() and path.parent.name == "data"
     ps = load_predictors()
     for key in META_KEYS:
         assert key in ps.meta, key
-    assert ps.sample_ms == TorqueMpcCalibration().sample_ms
+    assert "bus logs" in str(ps.meta["data_source"])
+    assert str(ps.meta["command"]).startswith("bench identify")
     cal = TorqueMpcCalibration()
+    assert ps.sample_ms == cal.sample_ms
     assert ps.meta["past"] == cal.past and ps.meta["future"] == cal.future
     fits = ps.meta["fit_percent"]
     assert isinstance(fits, dict) and set(fits) == set(OPERATING_POINTS)

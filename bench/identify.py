@@ -1,0 +1,295 @@
+"""``bench identify``: the excitation experiment over the bus -> the IMSR predictor file.
+
+For each operating point of :data:`tcu.excitation.EXPERIMENTS` the bench starts the
+plant in that state and the TCU in its identification mode (``tcu --excite POINT``),
+on the chosen transport and clock like ``bench run``, and records every frame
+(``DIR/logs/identify-<point>-excite.blf``). The samples are rebuilt from the log
+alone, as an engineer would from a bench recording:
+
+* ``y(k)``: the feedback frames (EEC1, MG1_STAT, CLU_STAT, EMT_SENS2) stamped at or
+  before the sample tick ``t_k``, decoded as the TCU decodes them
+  (:func:`tcu.node.inputs_from_bus`) -> :func:`tcu.imsr.torque_mpc.measured_outputs`;
+* ``u(k)``: the command frames (TSC1, MG1_CMD, CLU_CMD) stamped up to the end of the
+  sample, ``t_k + T_s - 1``, decoded as the plant decodes them
+  (:func:`plant_node.node.commands_from_bus`): what the plant holds when ``y(k+1)``
+  is read.
+
+:func:`tcu.identify.identify_records` turns them into predictors; the file and its
+metadata (``.json`` beside it) name the logs, the transport and the command. The
+lockstep runs are deterministic, so the same command gives the same file on any
+transport (``--check`` compares with an existing file); ``--from-logs DIR`` identifies
+again from recorded logs without running anything.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import hashlib
+import math
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from bench.logread import read_log
+from bench.run import CLOCKS, TRANSPORTS, RunError, TcuLaunch, run_one
+from bench.scenarios import (
+    MODE_HYBRID,
+    RUN_END,
+    RUN_RUN,
+    BenchCommand,
+    Observation,
+    Scenario,
+    Settings,
+)
+from dbc import database
+from dbc.errors import BusLayerError
+from plant_node.node import BusInputs, commands_from_bus
+from tcu.excitation import EXPERIMENTS, ExcitationCore, OperatingPoint
+from tcu.identify import (
+    OPERATING_POINTS,
+    Record,
+    default_predictor_path,
+    identify_records,
+    load_predictors,
+    save_predictors,
+)
+from tcu.imsr.torque_mpc import measured_outputs
+from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
+from tcu.node import CONSUMES as TCU_CONSUMES
+from tcu.node import inputs_from_bus
+from tcu.strategies.base import ClutchState
+
+FEEDBACK = ("EEC1", "MG1_STAT", "CLU_STAT", "EMT_SENS2")
+COMMANDS = ("TSC1", "MG1_CMD", "CLU_CMD")
+#: the bench ends the run this long after the excitation, ms (two bench ticks)
+END_MARGIN_MS = 100
+#: predictors from two files agree when their matrices differ by at most this
+#: (absolute, scaled units; lockstep runs are deterministic, so only float noise)
+CHECK_TOLERANCE = 1e-9
+DEFAULT_SEED = 20231
+DEFAULT_DURATION_S = 4.0
+
+
+class IdentificationScenario(Scenario):
+    """The bench's side of an experiment: the plant at the operating point, the load
+    motor at the scenario's mass, no pedal and no shift request; ends after the
+    excitation."""
+
+    name = "identify"
+
+    def __init__(self, settings: Settings, point: OperatingPoint, end_ms: int) -> None:
+        super().__init__(settings)
+        self.point, self.end_ms = point, end_ms
+
+    def plant_settings(self) -> dict[str, str]:
+        out = super().plant_settings()
+        out.update(gear=str(self.point.gear), vehicle_speed_kmh=f"{self.point.speed_kmh:g}",
+                   engine_on="true")
+        return out
+
+    def update(self, obs: Observation) -> BenchCommand:
+        return self._command(
+            run_state=RUN_END if obs.t_ms >= self.end_ms else RUN_RUN,
+            drive_mode=MODE_HYBRID,
+            requested_gear=self.point.gear,
+        )
+
+
+def record_from_log(log_path: Path, point: OperatingPoint, sample_times_ms: Sequence[int],
+                    sample_ms: int) -> Record:
+    """Rebuild an experiment's samples from its bus log (module docstring).
+
+    :param log_path: the run's log.
+    :param point: its operating point (for the regime check).
+    :param sample_times_ms: ticks of the samples.
+    :param sample_ms: sample time, ms.
+    :raises ValueError: the log lacks feedback or commands before the first sample.
+    """
+    contract = database.load()
+    log = read_log(log_path, contract, (*FEEDBACK, *COMMANDS))
+    series = {name: log.get(name) for name in (*FEEDBACK, *COMMANDS)}
+    ticks = {name: np.rint(s.t_s * 1000.0).astype(np.int64) for name, s in series.items()}
+    ref = contract.reference_torque_nm()
+    alive = dict.fromkeys(TCU_CONSUMES, True)
+
+    def latest(name: str, tick: int) -> dict[str, float]:
+        i = int(np.searchsorted(ticks[name], tick, side="right")) - 1
+        if i < 0:
+            raise ValueError(f"{log_path}: no {name} before tick {tick}")
+        return {sig: float(values[i]) for sig, values in series[name].signals.items()}
+
+    us, ys, ok = [], [], 0
+    want = ClutchState.SLIPPING if point.slipping else ClutchState.LOCKED
+    for t in sample_times_ms:
+        tcu = inputs_from_bus({name: latest(name, t) for name in FEEDBACK}, alive, ref)
+        y = measured_outputs(tcu)
+        held = commands_from_bus(BusInputs(
+            tsc1=latest("TSC1", t + sample_ms - 1), mg1_cmd=latest("MG1_CMD", t + sample_ms - 1),
+            clu_cmd=latest("CLU_CMD", t + sample_ms - 1), sac_cmd=None, bench_ctrl=None), ref)
+        us.append((held.engine_torque_request_nm, held.clutch_capacity_request_nm,
+                   held.em_torque_request_nm))
+        ys.append(y)
+        ok += tcu.clutch_state is want and (not point.slipping or y[0] > 0.0)
+    return Record(np.array(us), np.array(ys), ok / max(len(sample_times_ms), 1))
+
+
+def _core(point: str, duration_s: float, seed: int, cal: TorqueMpcCalibration) -> ExcitationCore:
+    return ExcitationCore(EXPERIMENTS[point], duration_s, seed, cal.sample_ms)
+
+
+def run_experiments(out_dir: Path, transport: str, clock: str, duration_s: float, seed: int,
+                    cal: TorqueMpcCalibration, channel: str | None = None,
+                    ) -> dict[str, Path]:
+    """Run every operating point's experiment over the bus; return the logs.
+
+    The point ``OPERATING_POINTS[i]`` uses seed ``seed + i``.
+
+    :raises RunError: a run failed (one line naming the culprit).
+    """
+    logs: dict[str, Path] = {}
+    for i, name in enumerate(OPERATING_POINTS):
+        core = _core(name, duration_s, seed + i, cal)
+        scenario = IdentificationScenario(Settings(), core.point, core.end_ms + END_MARGIN_MS)
+        launch = TcuLaunch("none", excite=name, excite_seed=seed + i,
+                           excite_duration_s=duration_s)
+        wall0 = time.perf_counter()
+        result = run_one(f"identify-{name}", scenario, launch, transport, clock, out_dir, {},
+                         channel=channel)
+        if result.error is not None or not result.valid:
+            raise RunError(f"identify {name}: {result.error or 'run not valid'}")
+        sys.stderr.write(f"identify {name}: {result.sim_time_s:.1f} s simulated over "
+                         f"{transport} in {time.perf_counter() - wall0:.1f} s, "
+                         f"{result.frames} frames, {result.e2e_errors} rejected\n")
+        logs[name] = out_dir / result.log
+    return logs
+
+
+def records_from_logs(logs: dict[str, Path], duration_s: float, seed: int,
+                      cal: TorqueMpcCalibration) -> dict[str, Record]:
+    """The records of every operating point from its log."""
+    records = {}
+    for i, name in enumerate(OPERATING_POINTS):
+        core = _core(name, duration_s, seed + i, cal)
+        records[name] = record_from_log(logs[name], core.point, core.sample_times_ms(),
+                                        cal.sample_ms)
+    return records
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def compare(new: Path, old: Path) -> list[str]:
+    """Differences between two predictor files beyond :data:`CHECK_TOLERANCE`."""
+    a, b = load_predictors(new), load_predictors(old)
+    problems = []
+    for key in ("past", "future", "sample_time_s", "ridge", "input_scale", "output_scale"):
+        if a.meta[key] != b.meta[key]:
+            problems.append(f"{key}: {a.meta[key]!r} vs {b.meta[key]!r}")
+    for name in OPERATING_POINTS:
+        pa, pb = a.predictors[name], b.predictors[name]
+        if pa.l_w.shape != pb.l_w.shape or pa.l_u.shape != pb.l_u.shape:
+            problems.append(f"{name}: shapes differ")
+            continue
+        diff = max(float(np.max(np.abs(pa.l_w - pb.l_w))), float(np.max(np.abs(pa.l_u - pb.l_u))))
+        if diff > CHECK_TOLERANCE:
+            problems.append(f"{name}: matrices differ by up to {diff:.3g}")
+    return problems
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="bench identify",
+        description="Excitation experiment over the bus (the TCU in identification mode) "
+        "-> subspace predictor file of imsr's torque MPC.",
+    )
+    ap.add_argument("--out", type=Path, default=default_predictor_path(),
+                    help="predictor file to write (.npz, metadata also as .json; "
+                    "default: the shipped tcu/data/spc_predictor.npz)")
+    ap.add_argument("--logs", type=Path, default=None, metavar="DIR",
+                    help="where the experiment's logs go (default runs/identify-<time>)")
+    ap.add_argument("--from-logs", type=Path, default=None, metavar="DIR",
+                    help="identify from the logs of an earlier experiment, run nothing")
+    ap.add_argument("--transport", choices=TRANSPORTS, default="inproc")
+    ap.add_argument("--clock", choices=CLOCKS, default="lockstep",
+                    help="lockstep (deterministic) or realtime (a HIL bench)")
+    ap.add_argument("--channel", default=None, help="bus channel (udp group, vcan0, can0)")
+    ap.add_argument("--duration", type=float, default=DEFAULT_DURATION_S,
+                    help=f"s of excitation per operating point (default {DEFAULT_DURATION_S:g})")
+    ap.add_argument("--seed", type=int, default=DEFAULT_SEED,
+                    help=f"excitation seed (default {DEFAULT_SEED}; point i uses seed + i)")
+    ap.add_argument("--check", action="store_true",
+                    help="do not write: identify and compare with the file at --out "
+                    "(exit 1 if they differ)")
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``bench identify``."""
+    ap = build_parser()
+    args = ap.parse_args(argv)
+    if not math.isfinite(args.duration) or args.duration <= 0.5:
+        ap.error("--duration must be > 0.5 s")
+    cal = ImsrParams().torque_mpc
+    given = list(argv) if argv is not None else sys.argv[1:]
+    if args.from_logs is not None:
+        logs = {n: args.from_logs / "logs" / f"identify-{n}-excite.blf" for n in OPERATING_POINTS}
+        absent = [str(p) for p in logs.values() if not p.exists()]
+        if absent:
+            ap.error(f"--from-logs: no log {absent[0]}")
+        source = f"bus logs of an earlier experiment in {args.from_logs}"
+    else:
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = args.logs if args.logs is not None else Path("runs") / f"identify-{stamp}"
+        try:
+            logs = run_experiments(out_dir, args.transport, args.clock, args.duration,
+                                   args.seed, cal, args.channel)
+        except (RunError, BusLayerError) as exc:
+            sys.stderr.write(f"bench identify: {exc}\n")
+            return 2
+        source = (f"bus logs of the excitation experiment ({args.transport}, {args.clock}): "
+                  "TCU in identification mode (tcu --excite), plant-node, bench recorder")
+    try:
+        records = records_from_logs(logs, args.duration, args.seed, cal)
+        info: dict[str, object] = {
+            "data_source": source,
+            "logs": {n: {"file": p.name, "sha256": _sha256(p)} for n, p in logs.items()},
+            "operating_points": {n: EXPERIMENTS[n].__dict__ for n in OPERATING_POINTS},
+            "command": " ".join(["bench identify", *given]),
+            "seed": args.seed, "duration_s": args.duration,
+        }
+        preds, meta = identify_records(records, cal, info=info)
+    except (OSError, ValueError) as exc:
+        sys.stderr.write(f"bench identify: {exc}\n")
+        return 2
+    for name, fit in meta["fit_percent"].items():  # type: ignore[attr-defined]
+        share = meta["share_in_regime"][name]  # type: ignore[index]
+        sys.stdout.write(f"{name}: held-out fit {fit} % (slip, input torque), "
+                         f"{share:.1%} of the samples in the regime\n")
+    if args.check:
+        fresh = Path(args.out).with_name(Path(args.out).stem + ".check.npz")
+        tmp_dir = Path(logs[OPERATING_POINTS[0]]).parent
+        fresh = tmp_dir / fresh.name
+        save_predictors(fresh, preds, meta)
+        try:
+            problems = compare(fresh, args.out)
+        except (OSError, ValueError) as exc:
+            sys.stderr.write(f"bench identify --check: {exc}\n")
+            return 2
+        if problems:
+            sys.stdout.write(f"--check: {args.out} is NOT reproduced: {'; '.join(problems)}\n")
+            return 1
+        sys.stdout.write(f"--check: {args.out} reproduced (matrices within "
+                         f"{CHECK_TOLERANCE:g})\n")
+        return 0
+    save_predictors(args.out, preds, meta)
+    sys.stdout.write(f"wrote {args.out}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
