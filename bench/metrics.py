@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import signal
@@ -192,6 +192,9 @@ class ShiftMetrics:
     friction_work_j: float
     completed: bool
     abort: str | None
+    #: the signed jerk of largest magnitude within each phase the shift went through
+    #: (:data:`JERK_PHASES`), m/s^3: where :attr:`max_jerk` comes from
+    max_jerk_by_phase: dict[str, float] = field(default_factory=dict)
 
     def as_json(self) -> dict[str, object]:
         """The contract's field names (``from``/``to``, not Python's)."""
@@ -208,7 +211,31 @@ class ShiftMetrics:
             "friction_work_j": round(self.friction_work_j, 1),
             "completed": self.completed,
             "abort": self.abort,
+            "max_jerk_by_phase": {k: round(v, 3) for k, v in self.max_jerk_by_phase.items()},
         }
+
+
+#: phases of a shift between its marks: name, start mark, end mark
+JERK_PHASES = (
+    ("unload", "t0", "t1"),
+    ("pickup", "t1", "t2"),
+    ("sync", "t2", "t3"),
+    ("engage", "t3", "t3e"),
+    ("recovery", "t3e", "t4"),
+)
+
+
+def jerk_by_phase(marks: ShiftMarks, daq_t_s: np.ndarray, jerk_m_s3: np.ndarray
+                  ) -> dict[str, float]:
+    """Signed jerk of largest magnitude per phase (phases with both marks only; a
+    sample on a boundary counts for both neighbours)."""
+    out = {}
+    for name, start, stop in JERK_PHASES:
+        a, b = getattr(marks, start), getattr(marks, stop)
+        if a is None or b is None:
+            continue
+        out[name] = max_abs_signed(jerk_m_s3[window(daq_t_s, a / 1e3, b / 1e3)])
+    return out
 
 
 def shift_metrics(
@@ -246,6 +273,7 @@ def shift_metrics(
         ),
         completed=marks.completed,
         abort=abort,
+        max_jerk_by_phase=jerk_by_phase(marks, daq_t_s, jerk_m_s3),
     )
 
 

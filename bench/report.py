@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from bench import paper
+from bench.metrics import JERK_PHASES
 
 Run = Mapping[str, Any]
 
@@ -70,6 +71,20 @@ def table3(runs: Sequence[Run]) -> list[str]:
         rows.append(cells)
     header = ["sim1: 4->5, engine start (ours (paper))", *strategies]
     return _markdown(header, rows)
+
+
+def jerk_phase_table(runs: Sequence[Run], scenario: str = "sim1") -> list[str]:
+    """Where the maximum jerk comes from: the largest |jerk| of each phase per strategy
+    (the paper gives only the shift's maximum)."""
+    strategies = [s for s in paper.STRATEGIES if _find(runs, scenario, s) is not None]
+    shifts = {s: _single_shift(_find(runs, scenario, s)) for s in strategies}
+    by_phase = {s: (sh or {}).get("max_jerk_by_phase") or {} for s, sh in shifts.items()}
+    if not any(by_phase.values()):
+        return []
+    rows = []
+    for name, _, _ in JERK_PHASES:
+        rows.append([name, *(_fmt(by_phase[s].get(name), 2) for s in strategies)])
+    return _markdown([f"{scenario}: max jerk by phase (m/s^3)", *strategies], rows)
 
 
 def sim2_table(runs: Sequence[Run]) -> list[str]:
@@ -272,6 +287,9 @@ def build_markdown(metrics: Mapping[str, Any], plots: Sequence[str] = ()) -> str
     ]
     if any(r["scenario"] == "sim1" for r in runs):
         lines += ["## Simulation condition 1 (Table 3)", "", *table3(runs), ""]
+        phases = jerk_phase_table(runs)
+        if phases:
+            lines += [*phases, ""]
     sim2 = sim2_table(runs)
     if sim2:
         lines += ["## Simulation condition 2 (heavy and light climbing)", "", *sim2, ""]

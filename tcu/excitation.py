@@ -8,10 +8,11 @@ Everything goes over the bus; the bench records it and identifies the subspace
 predictor of the IMSR torque MPC from the log (:mod:`bench.identify`).
 
 * Operating points (:data:`EXPERIMENTS`): ``slip`` -- 5th gear at 40 km/h, the engine
-  running below the input speed, clutch slipping (the clutch drags the engine up:
-  recovery after an engine start, or a running engine closing in); ``locked`` -- the
-  same with the clutch locked (unload with the engine connected, recovery after the
-  lock).
+  running 20 rad/s above the input speed, clutch slipping (recovery with a running
+  engine closing in; the MPC uses the same predictor with the clutch torque's sign
+  flipped when the engine is below the input speed, :mod:`tcu.imsr.torque_mpc`);
+  ``locked`` -- the same with the clutch locked (unload with the engine connected,
+  recovery after the lock).
 * Excitation: multi-level pseudo-random steps, bounded, with random hold times of 10 to
   40 ms (the 10 ms TSC1 cycle is the shortest hold that reaches the engine), on all three
   inputs at once, independent seeds. Slipping, the slip is an integrator: a slow

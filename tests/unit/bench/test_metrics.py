@@ -105,6 +105,8 @@ def test_phase_durations_from_known_marks() -> None:
         "friction_work_j": 0.0,
         "completed": True,
         "abort": None,
+        "max_jerk_by_phase": dict.fromkeys(
+            ("unload", "pickup", "sync", "engage", "recovery"), 0.0),
     }
 
 
@@ -130,6 +132,28 @@ def test_two_shifts_and_the_window_of_each() -> None:
     zeros = np.zeros_like(t)
     assert shift_metrics(first, t, jerk_signal, zeros, zeros).max_jerk == 0.0
     assert shift_metrics(second, t, jerk_signal, zeros, zeros).max_jerk == -9.0  # 1.5 s is after t4
+
+
+def test_jerk_by_phase_puts_each_peak_in_its_phase() -> None:
+    # marks t0..t4 = 1000, 1060, 1120, 1170, 1200, 1340 ms; one peak inside each phase
+    records = _records([(0, 0), (1000, 1), (1060, 2), (1120, 3), (1170, 4), (1200, 5),
+                        (1340, 0)])
+    (marks,) = shift_marks(records)
+    t = np.arange(0.0, 2.0, 1 / FS)
+    peaks = {"unload": (1.03, -4.0), "pickup": (1.09, 2.0), "sync": (1.15, -1.0),
+             "engage": (1.185, 3.0), "recovery": (1.30, -7.0)}
+    jerk_signal = np.zeros_like(t)
+    for at, value in peaks.values():
+        jerk_signal[round(at * FS)] = value
+    jerk_signal[round(1.6 * FS)] = 99.0  # after t4: in no phase
+    zeros = np.zeros_like(t)
+    m = shift_metrics(marks, t, jerk_signal, zeros, zeros)
+    assert m.max_jerk_by_phase == {name: v for name, (_, v) in peaks.items()}
+    assert m.max_jerk == -7.0
+    # a shift that never reached sync has no sync, engage or recovery entries
+    aborted = _records([(0, 0), (100, 1), (150, 2), (900, 6), (950, 0)], reason=8)
+    (a,) = shift_marks(aborted)
+    assert set(shift_metrics(a, t, jerk_signal, zeros, zeros).max_jerk_by_phase) == {"unload"}
 
 
 def test_tracking_metrics() -> None:
