@@ -3,13 +3,15 @@
 Run: ``.venv/bin/python scripts/bench_controllers.py``. MPC (synthetic): the QP of
 :mod:`tcu.imsr.mpc` on a predictor identified from a synthetic 3-input, 2-output
 system (p = 4, f = 6: 18 variables), random right-hand sides, warm-started. Per-tick
-CPU: TcuCore in the in-process harness of ``tests/node_pair/test_tcu_plant_inproc.py``
-(a hybrid 4->5 shift at 45 km/h, and simulation condition 1: EV to hybrid 4->5 at
-40 km/h, the engine started through the clutch), the core's ``update`` timed alone
-with ``perf_counter_ns``; mean over all ticks and over the ticks of the two torque
-phases (where the imsr torque MPC runs: one QP of 30 variables every 5 ms, the
-command held in between), and the torque MPC's QP solve times on the shipped
-predictor.
+CPU: the TCU node (:class:`tcu.node.TcuNode`) with the plant node and the bench on the
+in-process bus (:func:`dbc.runtime.run_inproc`, the frames of a real run), scenarios
+``sim1`` (EV to hybrid 4->5 at 40 km/h, the engine started through the clutch) and
+``sim2-heavy`` (hybrid 4->5 climbing, the engine running); each TCU tick timed with
+``perf_counter_ns``: the whole ``step`` (decode of the latest signals, the core, the
+frames packed) and the core's ``update`` alone; mean over all ticks and over the ticks
+of the two torque phases (where the imsr torque MPC runs: one QP of 30 variables every
+5 ms, the command held in between), and the torque MPC's QP solve times on the shipped
+predictor with OSQP's iteration counts.
 """
 
 from __future__ import annotations
@@ -17,16 +19,20 @@ from __future__ import annotations
 import statistics
 import sys
 import time
-from pathlib import Path
+from dataclasses import dataclass, field
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import tcu.strategies
+from bench.node import BenchNode
+from bench.scenarios import build
+from dbc import database
+from dbc.runtime import run_inproc
+from plant_node.config import PlantConfig
+from plant_node.node import PlantNode
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr.spc import identify
-from tcu.strategies import imsr
+from tcu.node import TcuNode
+from tcu.sequencer import Phase
 
 
 def mpc_times(n: int = 2000) -> list[float]:
@@ -52,65 +58,84 @@ def mpc_times(n: int = 2000) -> list[float]:
     return times
 
 
-def tick_times(strategy: str, sim1: bool = False) -> tuple[list[float], list[float], list[float]]:
-    """Per-tick update times (all, torque phases) and torque-MPC QP times, us."""
-    from plant_node.config import PlantConfig
-    from tcu.core import DriveMode
-    from tcu.sequencer import Phase
-    from tests.node_pair.test_tcu_plant_inproc import BenchRequest, settle
+@dataclass
+class TickTimes:
+    """Per-tick times of one run, us."""
 
-    if sim1:
-        bench = settle(strategy, PlantConfig(gear=4, vehicle_speed_kmh=40.0, engine_on=False),
-                       BenchRequest(4, drive_mode=DriveMode.EV, demand_nm=800.0))
-        bench.request.drive_mode = DriveMode.HYBRID
-        bench.request.requested_gear = 5
-    else:
-        bench = settle(strategy, PlantConfig(gear=4, vehicle_speed_kmh=45.0), BenchRequest(5))
-    core_update = bench.core.update
-    times: list[float] = []
-    torque: list[float] = []
-    qp: list[float] = []
+    step: list[float] = field(default_factory=list)
+    core: list[float] = field(default_factory=list)
+    torque_phase_step: list[float] = field(default_factory=list)
+    qp: list[float] = field(default_factory=list)
+    qp_iterations: list[int] = field(default_factory=list)
+
+
+def tick_times(strategy: str, scenario: str) -> TickTimes:
+    """Time every TCU tick of one in-process run of ``scenario``."""
+    contract = database.load()
+    sc = build(scenario, {})
+    plant = PlantNode(contract, config=PlantConfig.from_overrides(sc.plant_settings()))
+    bench = BenchNode(contract, sc, None)
+    tcu = TcuNode(contract, strategy)
+    out = TickTimes()
+    core_update, node_step = tcu.core.update, tcu.step
     torque_phases = (Phase.TORQUE_UNLOAD, Phase.TORQUE_RECOVERY)
 
-    def timed(inputs, now_ms):  # type: ignore[no-untyped-def]
+    def timed_update(inputs, now_ms):  # type: ignore[no-untyped-def]
         t = time.perf_counter_ns()
-        out = core_update(inputs, now_ms)
+        result = core_update(inputs, now_ms)
+        out.core.append((time.perf_counter_ns() - t) * 1e-3)
+        return result
+
+    def timed_step(tick):  # type: ignore[no-untyped-def]
+        t = time.perf_counter_ns()
+        frames = node_step(tick)
         dt = (time.perf_counter_ns() - t) * 1e-3
-        times.append(dt)
-        if out.phase in torque_phases:
-            torque.append(dt)
-        return out
+        out.step.append(dt)
+        if tcu.outputs.phase in torque_phases:
+            out.torque_phase_step.append(dt)
+        return frames
 
-    ctl = bench.core.strategy.controller(Phase.TORQUE_RECOVERY)
-    for m in getattr(getattr(ctl, "mpc", None), "mpcs", {}).values():
-        solve = m.solve
+    strategy_obj = getattr(tcu.core, "strategy", None)
+    if strategy_obj is not None:
+        ctl = strategy_obj.controller(Phase.TORQUE_RECOVERY)
+        for m in getattr(getattr(ctl, "mpc", None), "mpcs", {}).values():
+            solve = m.solve
 
-        def timed_solve(*a, _solve=solve, **k):  # type: ignore[no-untyped-def]
-            t = time.perf_counter_ns()
-            r = _solve(*a, **k)
-            qp.append((time.perf_counter_ns() - t) * 1e-3)
-            return r
+            def timed_solve(*a, _solve=solve, _mpc=m, **k):  # type: ignore[no-untyped-def]
+                t = time.perf_counter_ns()
+                r = _solve(*a, **k)
+                out.qp.append((time.perf_counter_ns() - t) * 1e-3)
+                out.qp_iterations.append(_mpc.last_iterations)
+                return r
 
-        m.solve = timed_solve
-    bench.core.update = timed  # type: ignore[method-assign]
-    bench.run(1200)
-    return times, torque, qp
+            m.solve = timed_solve
+    tcu.core.update = timed_update  # type: ignore[method-assign]
+    tcu.step = timed_step  # type: ignore[method-assign]
+    run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)])
+    return out
+
+
+def _p(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[int(q * (len(ordered) - 1))]
 
 
 def main() -> int:
-    tcu.strategies.FACTORIES.setdefault("imsr", imsr.build)
-    t = sorted(mpc_times())
-    print(f"MPC solve: median {statistics.median(t):.1f} us, p99 {t[int(0.99 * len(t))]:.1f} us")
-    for sim1 in (False, True):
-        name = "sim1 EV->hybrid 4->5" if sim1 else "hybrid 4->5"
+    t = mpc_times()
+    print(f"MPC solve (synthetic): median {statistics.median(t):.1f} us, p99 {_p(t, 0.99):.1f} us")
+    for scenario in ("sim1", "sim2-heavy"):
         for s in ("none", "pid", "imsr"):
-            tt, tq, qp = tick_times(s, sim1)
-            line = (f"TCU tick ({s}, {name}, 1200 ticks): mean {statistics.fmean(tt):.1f} us,"
-                    f" p99 {sorted(tt)[int(0.99 * len(tt))]:.1f} us; torque phases"
-                    f" ({len(tq)} ticks) mean {statistics.fmean(tq):.1f} us, max {max(tq):.0f} us")
-            if qp:
-                line += (f"; torque MPC QP ({len(qp)}) median {statistics.median(qp):.0f} us,"
-                         f" max {max(qp):.0f} us")
+            r = tick_times(s, scenario)
+            line = (f"TCU {s:4s} {scenario} ({len(r.step)} ticks): step mean "
+                    f"{statistics.fmean(r.step):.1f} us, p99 {_p(r.step, 0.99):.0f}, max "
+                    f"{max(r.step):.0f}; core mean {statistics.fmean(r.core):.1f} us; torque "
+                    f"phases ({len(r.torque_phase_step)} ticks) step mean "
+                    f"{statistics.fmean(r.torque_phase_step):.1f} us, max "
+                    f"{max(r.torque_phase_step):.0f}")
+            if r.qp:
+                line += (f"; QP ({len(r.qp)}) median {statistics.median(r.qp):.0f} us, p99 "
+                         f"{_p(r.qp, 0.99):.0f}, max {max(r.qp):.0f}; OSQP iterations median "
+                         f"{statistics.median(r.qp_iterations):.0f}, max {max(r.qp_iterations)}")
             print(line)
     return 0
 

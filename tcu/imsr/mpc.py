@@ -74,6 +74,9 @@ class DataDrivenMpc:
         self.a = np.vstack([np.eye(f * m), s_u, self.g])
         self.failures = 0
         self.solves = 0
+        #: OSQP's iterations of the last solve (its cost: each is a few small matrix
+        #: products on the factorized KKT system)
+        self.last_iterations = 0
         self._solver = osqp.OSQP()
         n = f * m
         self._solver.setup(
@@ -128,6 +131,7 @@ class DataDrivenMpc:
         self._solver.update(q=q, l=np.maximum(lower, -1e30), u=np.minimum(upper, 1e30))
         result = self._solver.solve(raise_error=False)  # an unsolved QP is counted, not raised
         self.solves += 1
+        self.last_iterations = int(result.info.iter)
         if result.info.status_val not in (1, 2):  # solved, solved inaccurate
             self.failures += 1
             return None
