@@ -38,7 +38,6 @@ from dbc.database import (
 )
 from dbc.e2e import (
     COUNTER_MODULO,
-    counter_step,
     crc_state,
     data_id_bytes,
     j1939_tsc1_checksum,
@@ -209,10 +208,14 @@ class _TxMessage:
     """Pre-computed packing data of one message for one sender."""
 
     __slots__ = (
+        "base",
         "bits",
+        "counter_bits",
         "e2e",
         "frame_id",
+        "fused",
         "has_e2e",
+        "length",
         "limits",
         "message",
         "name",
@@ -239,6 +242,62 @@ class _TxMessage:
         }
         #: (signal, low, high) in signal order: what pack() walks per frame
         self.limits = tuple((n, *self.ranges[n]) for n in self.signal_names)
+        #: the fused fast path of pack() (range check, saturation and bit placement
+        #: in one walk), for bit-layout messages whose signals all have finite ranges
+        #: (then a value inside its range is finite): (signal, low, high, start,
+        #: mask, scale, offset) per signal, the constant bits (padding, checksum 0)
+        #: and the counter's bits for each counter value
+        self.fused: tuple[tuple[str, float, float, int, int, float, float], ...] | None = None
+        self.base = 0
+        self.counter_bits: tuple[int, ...] = ()
+        self.length = spec.message.length
+        bounds = [b for _, low, high in self.limits for b in (low, high)]
+        if self.bits is not None and all(math.isfinite(b) for b in bounds):
+            placement = {f[0]: f[1:] for f in self.bits.fields}
+            self.fused = tuple(
+                (n, low, high, *_placement(placement[n])) for n, low, high in self.limits
+            )
+            self.base = self.bits.padding
+            if self.has_e2e:
+                check = (
+                    CRC_SIGNAL if self.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
+                )
+                self.base |= _raw_bits(placement[check], 0)
+                self.counter_bits = tuple(
+                    _raw_bits(placement[COUNTER_SIGNAL], c) for c in range(COUNTER_MODULO)
+                )
+
+
+def _placement(field: tuple[int, int, int, float, float]) -> tuple[int, int, float, float]:
+    start, mask, _, scale, offset = field
+    return start, mask, scale, offset
+
+
+def _raw_bits(field: tuple[int, int, int, float, float], value: float) -> int:
+    """The bits of ``value`` in its field, as :meth:`BitLayout.encode` places them."""
+    start, mask, _, scale, offset = field
+    return (round((value - offset) / scale) & mask) << start
+
+
+def _check_message_signature() -> bool:
+    """The frames are built with positional arguments (half the cost of keywords):
+    check python-can's parameter order once."""
+    import inspect
+
+    names = list(inspect.signature(can.Message).parameters)[:8]
+    return names == [
+        "timestamp",
+        "arbitration_id",
+        "is_extended_id",
+        "is_remote_frame",
+        "is_error_frame",
+        "channel",
+        "dlc",
+        "data",
+    ]
+
+
+_POSITIONAL_MESSAGE = _check_message_signature()
 
 
 class Packer:
@@ -277,6 +336,9 @@ class Packer:
             tx = self._tx[name]
         except KeyError:
             raise EncodeError(f"unknown message {name!r}") from None
+        fused = tx.fused
+        if fused is not None:
+            return self._pack_fused(tx, fused, name, signals)
         values: dict[str, float] = {}
         for signal, low, high in tx.limits:
             try:
@@ -307,13 +369,48 @@ class Packer:
             data = bytearray(tx.message.encode(values, scaling=True, padding=True, strict=False))
         if tx.has_e2e:
             tx.e2e.seal(tx.frame_id, data)
-        return can.Message(
-            arbitration_id=tx.frame_id,
-            is_extended_id=True,
-            data=data,
-            dlc=len(data),
-            check=False,
-        )
+        return extended_frame(tx.frame_id, data)
+
+    def _pack_fused(
+        self,
+        tx: _TxMessage,
+        fused: tuple[tuple[str, float, float, int, int, float, float], ...],
+        name: str,
+        signals: SignalValues,
+    ) -> can.Message:
+        """:meth:`pack` in one walk over the signals: the same checks, in the same
+        order, and the same bytes as the generic path (tests compare the two)."""
+        acc = tx.base
+        signal = ""
+        try:
+            for signal, low, high, start, mask, scale, offset in fused:
+                value = signals[signal]
+                if not low <= value <= high:  # NaN, infinities and saturation
+                    if not math.isfinite(value):
+                        raise EncodeError(f"{name}.{signal} is not finite: {value}")
+                    value = low if value < low else high
+                    self.saturations[(name, signal)] += 1
+                acc |= (round((value - offset) / scale) & mask) << start
+        except KeyError:
+            raise EncodeError(f"{name}: missing signal {signal}") from None
+        if tx.has_e2e:
+            counters = self._counters
+            counter = (counters.get(name, -1) + 1) % COUNTER_MODULO
+            counters[name] = counter
+            data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
+            tx.e2e.seal(tx.frame_id, data)
+        else:
+            data = bytearray(acc.to_bytes(tx.length, "little"))
+        return extended_frame(tx.frame_id, data)
+
+
+def extended_frame(frame_id: int, data: bytearray) -> can.Message:
+    """An extended data frame (python-can's keyword call costs twice as much)."""
+    if _POSITIONAL_MESSAGE:
+        return can.Message(0.0, frame_id, True, False, False, None, len(data), data)
+    return can.Message(
+        arbitration_id=frame_id, is_extended_id=True, data=data, dlc=len(data), check=False
+    )
 
 
 class _RxMessage:
@@ -349,8 +446,10 @@ def _can_exceed(signal: Signal) -> bool:
 
 
 _IGNORED = "ignored"  # a known message this node does not consume
-_UNKNOWN: tuple[str, None, Reject] = ("", None, Reject.UNKNOWN_ID)
-_Route = tuple[str, "_RxMessage | None", "Reject | str | None"]
+_CRC8 = E2EProfile.CRC8_SAE_J1850
+_UNKNOWN: tuple[str, None, Reject, None] = ("", None, Reject.UNKNOWN_ID, None)
+#: (message name, its receive data, verdict, rolling-counter key (name, source))
+_Route = tuple[str, "_RxMessage | None", "Reject | str | None", "tuple[str, int] | None"]
 _MAX_ROUTES = 4096
 
 
@@ -418,13 +517,13 @@ class Parser:
             source = arbitration_id & 0xFF
             rx = self._rx.get(spec.name)
             if source in self.own_addresses:
-                route = (spec.name, rx, Reject.OWN_ECHO)
+                route = (spec.name, rx, Reject.OWN_ECHO, None)
             elif rx is None:
-                route = (spec.name, None, _IGNORED)
+                route = (spec.name, None, _IGNORED, None)
             elif source not in rx.allowed:
-                route = (spec.name, rx, Reject.FOREIGN_SOURCE)
+                route = (spec.name, rx, Reject.FOREIGN_SOURCE, None)
             else:
-                route = (spec.name, rx, None)
+                route = (spec.name, rx, None, (spec.name, source))
         if len(self._routes) < _MAX_ROUTES:  # bounded: garbage IDs cannot grow it forever
             self._routes[arbitration_id] = route
         return route
@@ -441,37 +540,44 @@ class Parser:
         route = self._routes.get(arbitration_id)
         if route is None:
             route = self._route(arbitration_id)
-        if route is _UNKNOWN:
-            self._reject(f"0x{arbitration_id:X}", Reject.UNKNOWN_ID)
-            return None
-        name, rx, verdict = route
+        name, rx, verdict, key = route
         if verdict is not None:
-            if isinstance(verdict, Reject):
-                self._reject(name, verdict)
-            else:
+            if verdict is _IGNORED:
                 self.ignored += 1
+            elif route is _UNKNOWN:
+                self._reject(f"0x{arbitration_id:X}", Reject.UNKNOWN_ID)
+            else:
+                self.rejections[(name, cast(Reject, verdict))] += 1
             return None
-        assert rx is not None
-        source = arbitration_id & 0xFF
+        assert rx is not None and key is not None
         data = msg.data
-        if msg.dlc != rx.length or len(data) != rx.length:
+        length = rx.length
+        if msg.dlc != length or len(data) != length:
             self._reject(name, Reject.WRONG_DLC)
             return None
         if rx.has_e2e:
-            if not rx.e2e.intact(arbitration_id, data):
+            e2e = rx.e2e
+            if e2e.profile is _CRC8:
+                crc_byte = e2e.crc_byte
+                intact = data[crc_byte] == message_crc(
+                    e2e.data_id, data, crc_byte, e2e.data_id_state
+                )
+            else:
+                intact = e2e.intact(arbitration_id, data)
+            if not intact:
                 self._reject(name, Reject.BAD_CHECKSUM)
                 return None
-            counter = rx.e2e.read_counter(data)
-            key = (name, source)
-            previous = self._last_counter.get(key)
-            self._last_counter[key] = counter
+            counter = (data[e2e.counter_byte] >> e2e.counter_shift) & 0x0F
+            last_counter = self._last_counter
+            previous = last_counter.get(key)
+            last_counter[key] = counter
             if previous is not None:
-                step = counter_step(previous, counter)
-                if step == 0:
-                    self._reject(name, Reject.COUNTER_REPEATED)
-                    return None
-                if step != 1:  # frames were lost; resynchronised on this one
-                    self._reject(name, Reject.COUNTER_SKIPPED)
+                step = (counter - previous) % COUNTER_MODULO  # e2e.counter_step
+                if step != 1:
+                    if step == 0:
+                        self._reject(name, Reject.COUNTER_REPEATED)
+                    else:  # frames were lost; resynchronised on this one
+                        self._reject(name, Reject.COUNTER_SKIPPED)
                     return None
         try:
             if rx.bits is not None:
@@ -486,9 +592,10 @@ class Parser:
             if not low <= value <= high:
                 self._reject(name, Reject.OUT_OF_RANGE)
                 return None
-        self.health.seen(name, now_ms)
+        # MessageHealth.seen (every consumed message is watched), without the call
+        self.health._last[name] = now_ms
         self.accepted[name] += 1
-        return Decoded(name, source, signals)
+        return Decoded(name, arbitration_id & 0xFF, signals)
 
     def valid(self, now_ms: int, names: Iterable[str] | None = None) -> bool:
         """True when every consumed message (or each of ``names``) is alive."""

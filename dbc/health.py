@@ -48,7 +48,9 @@ class MessageHealth:
 
     def reset(self) -> None:
         """Forget every reception (all messages become not yet seen)."""
-        self._last = dict.fromkeys(self.timeout_ms)
+        # in place: the parser writes into this very dict (Parser.parse)
+        for name in self._last:
+            self._last[name] = None
         self._timed_out.clear()
 
     def seen(self, name: str, now_ms: int) -> None:

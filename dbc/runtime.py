@@ -51,7 +51,7 @@ from types import FrameType
 
 import can
 
-from dbc.codec import BitLayout, Decoded, Packer, Parser
+from dbc.codec import BitLayout, Decoded, Packer, Parser, extended_frame
 from dbc.database import SIM_MESSAGES, Contract, MessageSpec
 from dbc.errors import LockstepError
 
@@ -264,7 +264,13 @@ class StopFlag:
 
 
 class _SimFrames:
-    """Packs and reads the SIM_SYNC / SIM_ACK frames of the lockstep protocol."""
+    """Packs and reads the SIM_SYNC / SIM_ACK frames of the lockstep protocol.
+
+    Both are plain unsigned integer layouts without E2E: the tick is shifted into
+    the constant rest of the frame (padding, state or node and kind), as
+    :class:`~dbc.codec.BitLayout` places it; start-up checks those bytes against
+    the packer's and falls back to the packer if they differ.
+    """
 
     def __init__(self, contract: Contract, identity: str) -> None:
         self.contract = contract
@@ -277,34 +283,96 @@ class _SimFrames:
         self.ack_pgn = self.ack_spec.pgn
         self._sync_bits = BitLayout(self.sync_spec.message)
         self._ack_bits = BitLayout(self.ack_spec.message)
+        self.sync_length = self._sync_bits.length
+        self.ack_length = self._ack_bits.length
+        sync = {f[0]: f[1:] for f in self._sync_bits.fields}
+        ack = {f[0]: f[1:] for f in self._ack_bits.fields}
+        #: (start, mask) of each field read
+        self._sync_fields = (sync["SimTick"][:2], sync["SimState"][:2])
+        self._ack_fields = (ack["SimTick"][:2], ack["SimAckKind"][:2])
+        self._tick_max = min(sync["SimTick"][1], ack["SimTick"][1])
 
-    def sync(self, tick: int, state: SimState) -> can.Message:
+        def bits(field: tuple[int, int, int, float, float], value: int) -> int:
+            start, mask = field[:2]
+            return (value & mask) << start
+
+        self._sync_start = sync["SimTick"][0]
+        self._ack_start = ack["SimTick"][0]
+        #: the frame without its tick, per state / kind
+        self._sync_rest = {
+            s: self._sync_bits.padding | bits(sync["SimState"], int(s)) for s in SimState
+        }
+        self._ack_rest = {
+            k: self._ack_bits.padding
+            | bits(ack["SimNode"], self.address)
+            | bits(ack["SimAckKind"], int(k))
+            for k in AckKind
+        }
+        self._sync_id = self._pack_sync(0, SimState.RUN).arbitration_id
+        self._ack_id = self._pack_ack(0, AckKind.JOIN).arbitration_id
+        plain = all(
+            f[2:] == (0, 1, 0) for f in (*sync.values(), *ack.values())
+        )  # unsigned, scale 1, offset 0
+        self._fast = plain
+        for tick in (0, 1, 0x1234_5678, self._tick_max):
+            for state in SimState:
+                self._fast &= self.sync(tick, state).data == self._pack_sync(tick, state).data
+            for kind in AckKind:
+                self._fast &= self.ack(tick, kind).data == self._pack_ack(tick, kind).data
+
+    def _pack_sync(self, tick: int, state: SimState) -> can.Message:
         return self.packer.pack("SIM_SYNC", {"SimTick": tick, "SimState": int(state)})
 
-    def ack(self, tick: int, kind: AckKind) -> can.Message:
+    def _pack_ack(self, tick: int, kind: AckKind) -> can.Message:
         return self.packer.pack(
             "SIM_ACK", {"SimTick": tick, "SimNode": self.address, "SimAckKind": int(kind)}
         )
 
+    def sync(self, tick: int, state: SimState) -> can.Message:
+        if self._fast and 0 <= tick <= self._tick_max:
+            acc = self._sync_rest[state] | tick << self._sync_start
+            return extended_frame(
+                self._sync_id, bytearray(acc.to_bytes(self.sync_length, "little"))
+            )
+        return self._pack_sync(tick, state)
+
+    def ack(self, tick: int, kind: AckKind) -> can.Message:
+        if self._fast and 0 <= tick <= self._tick_max:
+            acc = self._ack_rest[kind] | tick << self._ack_start
+            return extended_frame(self._ack_id, bytearray(acc.to_bytes(self.ack_length, "little")))
+        return self._pack_ack(tick, kind)
+
     def is_sync(self, msg: can.Message) -> bool:
-        return (
-            msg.arbitration_id >> 8
-        ) & 0x3FFFF == self.sync_pgn and msg.dlc == self._sync_bits.length
+        return (msg.arbitration_id >> 8) & 0x3FFFF == self.sync_pgn and msg.dlc == self.sync_length
 
     def is_ack(self, msg: can.Message) -> bool:
-        return (
-            msg.arbitration_id >> 8
-        ) & 0x3FFFF == self.ack_pgn and msg.dlc == self._ack_bits.length
+        return (msg.arbitration_id >> 8) & 0x3FFFF == self.ack_pgn and msg.dlc == self.ack_length
 
     def read_sync(self, msg: can.Message) -> tuple[int, SimState]:
-        values = self._sync_bits.decode(msg.data)
-        return int(values["SimTick"]), SimState(int(values["SimState"]))
+        """Tick and state of a SIM_SYNC. :raises ValueError: an unknown SimState."""
+        acc = int.from_bytes(msg.data, "little")
+        (tick_start, tick_mask), (state_start, state_mask) = self._sync_fields
+        try:
+            state = _SIM_STATES[(acc >> state_start) & state_mask]
+        except KeyError:
+            raise ValueError(f"unknown SimState {(acc >> state_start) & state_mask}") from None
+        return (acc >> tick_start) & tick_mask, state
 
     def read_ack(self, msg: can.Message) -> tuple[str, int, AckKind]:
-        values = self._ack_bits.decode(msg.data)
+        """Sender, tick and kind of a SIM_ACK. :raises ValueError: an unknown kind."""
+        acc = int.from_bytes(msg.data, "little")
+        (tick_start, tick_mask), (kind_start, kind_mask) = self._ack_fields
+        try:
+            kind = _ACK_KINDS[(acc >> kind_start) & kind_mask]
+        except KeyError:
+            raise ValueError(f"unknown SimAckKind {(acc >> kind_start) & kind_mask}") from None
         source = msg.arbitration_id & 0xFF
         node = self.contract.node_by_address.get(source, f"0x{source:02X}")
-        return node, int(values["SimTick"]), AckKind(int(values["SimAckKind"]))
+        return node, (acc >> tick_start) & tick_mask, kind
+
+
+_SIM_STATES = {int(s): s for s in SimState}
+_ACK_KINDS = {int(k): k for k in AckKind}
 
 
 def default_participants(contract: Contract) -> dict[str, int]:
@@ -313,12 +381,16 @@ def default_participants(contract: Contract) -> dict[str, int]:
     return {name: contract.period_ms([name]) for name in contract.message("SIM_ACK").senders}
 
 
+#: what ``bus.recv`` raises on a datagram it cannot turn into a frame
+_TRANSPORT_ERRORS = (can.CanOperationError, ValueError, TypeError, KeyError)
+
+
 def _recv(bus: can.BusABC, timeout: float, stats: RuntimeStats) -> can.Message | None:
     """``bus.recv`` that counts and survives undecodable datagrams."""
     while True:
         try:
             return bus.recv(timeout=timeout)
-        except (can.CanOperationError, ValueError, TypeError, KeyError) as exc:
+        except _TRANSPORT_ERRORS as exc:
             del exc
             stats.transport_errors += 1
             timeout = 0.0
@@ -435,6 +507,7 @@ class LockstepMaster:
         self.sim = _SimFrames(contract, node.identities[0])
         self.own = _own_addresses(contract, node)
         self.stats = RuntimeStats(node.identities[0], "lockstep")
+        self._due: tuple[frozenset[str], ...] | None = None  # set by run()
 
     def _handle(self, msg: can.Message, now_ms: int) -> tuple[str, int, AckKind] | None:
         if msg.arbitration_id & 0xFF in self.own:
@@ -483,11 +556,15 @@ class LockstepMaster:
         try:
             self._join()
             self.stats.join_s = time.perf_counter() - wall0
+            self._due = self._due_table()
             wall0, cpu0 = time.perf_counter(), time.process_time()
+            send, step, stats, sync = self.bus.send, self.node.step, self.stats, self.sim.sync
             while True:
-                for msg in self.node.step(tick):
-                    self._send(msg)
-                self._send(self.sim.sync(tick, SimState.RUN))
+                for msg in step(tick):
+                    send(msg)
+                    stats.frames_sent += 1
+                send(sync(tick, SimState.RUN))
+                stats.frames_sent += 1
                 self._await_acks(tick)
                 self.stats.ticks += 1
                 self.stats.steps += 1
@@ -521,14 +598,22 @@ class LockstepMaster:
             pass
 
     def _await_acks(self, tick: int) -> None:
-        waiting = {n for n, period in self.participants.items() if tick % period == 0}
-        start = time.monotonic()
+        table = self._due
+        if table is not None:
+            waiting = set(table[tick % len(table)])
+        else:
+            waiting = {n for n, period in self.participants.items() if tick % period == 0}
+        stats, stop, sim, bus, monotonic = self.stats, self.stop, self.sim, self.bus, time.monotonic
+        recv, receive, read_ack, own = bus.recv, self.node.receive, sim.read_ack, self.own
+        ack_pgn, ack_length = sim.ack_pgn, sim.ack_length
+        start = monotonic()
         deadline = start + self.timeout_s
         resend_at = start + SYNC_RESEND_S
         while waiting:
-            if self.stop:  # SIGINT/SIGTERM: the run ends after this tick (END)
+            if stop:  # SIGINT/SIGTERM: the run ends after this tick (END)
                 return
-            remaining = deadline - time.monotonic()
+            now = monotonic()
+            remaining = deadline - now
             if remaining <= 0:
                 names = tuple(sorted(waiting))
                 raise LockstepError(
@@ -536,19 +621,41 @@ class LockstepMaster:
                     f"{self.timeout_s:g} s: node silent or dead",
                     names,
                 )
-            now = time.monotonic()
             if now >= resend_at:
                 # a datagram bus may drop frames: say SIM_SYNC(k) again; a participant
                 # that already stepped k only repeats its SIM_ACK(k)
-                self._send(self.sim.sync(tick, SimState.RUN))
-                self.stats.sync_resends += 1
+                self._send(sim.sync(tick, SimState.RUN))
+                stats.sync_resends += 1
                 resend_at = now + SYNC_RESEND_S
-            msg = _recv(self.bus, min(remaining, resend_at - now, WATCHDOG_S), self.stats)
+            try:
+                msg = recv(min(remaining, resend_at - now, WATCHDOG_S))
+            except _TRANSPORT_ERRORS:
+                stats.transport_errors += 1
+                msg = _recv(bus, 0.0, stats)
             if msg is None:
                 continue
-            ack = self._handle(msg, tick)
-            if ack is not None and ack[2] is AckKind.TICK_DONE and ack[1] == tick:
-                waiting.discard(ack[0])
+            # _handle, inline: one iteration per frame heard
+            arbitration_id = msg.arbitration_id
+            if arbitration_id & 0xFF in own:
+                continue
+            stats.frames_received += 1
+            receive(msg, tick)
+            if (arbitration_id >> 8) & 0x3FFFF == ack_pgn and msg.dlc == ack_length:
+                try:
+                    name, acked, kind = read_ack(msg)
+                except ValueError:  # an unknown SimAckKind: not an acknowledgement
+                    continue
+                if kind is AckKind.TICK_DONE and acked == tick:
+                    waiting.discard(name)
+
+    def _due_table(self) -> tuple[frozenset[str], ...] | None:
+        """Participants that step on each tick, over the lcm of their periods
+        (``None`` if that is too long a table)."""
+        horizon = math.lcm(*self.participants.values()) if self.participants else 1
+        if horizon > 10_000:
+            return None
+        items = tuple(self.participants.items())
+        return tuple(frozenset(n for n, period in items if k % period == 0) for k in range(horizon))
 
 
 class LockstepParticipant:
@@ -636,14 +743,27 @@ class LockstepParticipant:
         next_join = 0.0
         join_deadline = time.monotonic() + self.join_timeout_s
         silent_since = time.monotonic()
+        # the per-frame path, looked up once (one iteration per frame heard)
+        stats, stop, sim, bus, node = self.stats, self.stop, self.sim, self.bus, self.node
+        recv, send, receive, monotonic = bus.recv, bus.send, node.receive, time.monotonic
+        own, peers, period, timeout_s = self.own, self._peers, self.period_ms, self.timeout_s
+        sync_pgn, sync_length = sim.sync_pgn, sim.sync_length
         try:
             while True:
-                now = time.monotonic()
-                if self.stop:
-                    self.stats.interrupted = True
-                    self.stats.end_state = "interrupted"
-                    return self.stats
-                if not joined:
+                now = monotonic()
+                if stop:
+                    stats.interrupted = True
+                    stats.end_state = "interrupted"
+                    return stats
+                if joined:
+                    timeout = silent_since + timeout_s - now
+                    if timeout <= 0.0:
+                        raise LockstepError(
+                            f"lockstep: no SIM_SYNC from {self.master_name} for "
+                            f"{timeout_s:g} s after tick {last_tick}: master silent or dead",
+                            (self.master_name,),
+                        )
+                else:
                     if now >= join_deadline:
                         raise LockstepError(
                             f"lockstep: no SIM_SYNC from {self.master_name} within "
@@ -651,75 +771,74 @@ class LockstepParticipant:
                             (self.master_name,),
                         )
                     if now >= next_join:
-                        self.bus.send(self.sim.ack(0, AckKind.JOIN))
-                        self.stats.frames_sent += 1
+                        send(sim.ack(0, AckKind.JOIN))
+                        stats.frames_sent += 1
                         next_join = now + JOIN_RESEND_S
                     timeout = max(0.0, min(next_join, join_deadline) - now)
-                else:
-                    timeout = max(0.0, silent_since + self.timeout_s - now)
-                    if timeout <= 0.0:
-                        raise LockstepError(
-                            f"lockstep: no SIM_SYNC from {self.master_name} for "
-                            f"{self.timeout_s:g} s after tick {last_tick}: master silent or dead",
-                            (self.master_name,),
-                        )
-                msg = _recv(self.bus, min(timeout, WATCHDOG_S), self.stats)
+                try:
+                    msg = recv(timeout if timeout < WATCHDOG_S else WATCHDOG_S)
+                except _TRANSPORT_ERRORS:
+                    stats.transport_errors += 1
+                    msg = _recv(bus, 0.0, stats)
                 if msg is None:
                     self._check_watchdog()
                     continue
-                if msg.arbitration_id & 0xFF in self.own:
+                arbitration_id = msg.arbitration_id
+                source = arbitration_id & 0xFF
+                if source in own:
                     continue
-                self.stats.frames_received += 1
-                if not self.sim.is_sync(msg):
-                    if msg.arbitration_id & 0xFF in self._peers:
+                stats.frames_received += 1
+                if (arbitration_id >> 8) & 0x3FFFF != sync_pgn or msg.dlc != sync_length:
+                    if source in peers:
                         self._deliver_peer(msg)
                     else:
-                        self.node.receive(msg, last_tick)
+                        receive(msg, last_tick)
                     continue
                 try:
-                    tick, state = self.sim.read_sync(msg)
+                    tick, state = sim.read_sync(msg)
                 except ValueError:  # an unknown SimState: not a sync frame
                     continue
                 if not joined:
-                    self.stats.join_s = time.perf_counter() - wall0
+                    stats.join_s = time.perf_counter() - wall0
                     wall0, cpu0 = time.perf_counter(), time.process_time()
-                self.node.receive(msg, last_tick)
+                receive(msg, last_tick)
                 joined = True
-                silent_since = time.monotonic()
-                if state is SimState.ABORT:
-                    self.stats.end_state = "aborted"
-                    raise LockstepError(
-                        f"lockstep: {self.master_name} aborted the run at tick {tick}",
-                        (self.master_name,),
-                    )
-                if state is SimState.END:
-                    return self.stats
+                silent_since = monotonic()
+                if state is not SimState.RUN:
+                    if state is SimState.ABORT:
+                        stats.end_state = "aborted"
+                        raise LockstepError(
+                            f"lockstep: {self.master_name} aborted the run at tick {tick}",
+                            (self.master_name,),
+                        )
+                    return stats  # END
                 if tick == last_tick:  # a repeated SIM_SYNC: our ACK was lost, or its SYNC
-                    if tick % self.period_ms == 0:
-                        self.bus.send(self.sim.ack(tick, AckKind.TICK_DONE))
-                        self.stats.frames_sent += 1
+                    if tick % period == 0:
+                        send(sim.ack(tick, AckKind.TICK_DONE))
+                        stats.frames_sent += 1
                     continue
                 last_tick = self._last_tick = tick
-                self.stats.ticks = tick + 1
+                stats.ticks = tick + 1
                 if tick % 100 == 0:
                     self._check_watchdog()
-                if tick % self.period_ms == 0:
-                    for out in self.node.step(tick):
-                        self.bus.send(out)
-                        self.stats.frames_sent += 1
-                    self.bus.send(self.sim.ack(tick, AckKind.TICK_DONE))
-                    self.stats.frames_sent += 1
-                    self.stats.steps += 1
+                if tick % period == 0:
+                    for out in node.step(tick):
+                        send(out)
+                        stats.frames_sent += 1
+                    send(sim.ack(tick, AckKind.TICK_DONE))
+                    stats.frames_sent += 1
+                    stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
-                self._release(tick)
+                if self._pending:
+                    self._release(tick)
         except LockstepError:
-            if self.stats.end_state == "finished":
-                self.stats.end_state = "error"
+            if stats.end_state == "finished":
+                stats.end_state = "error"
             raise
         finally:
-            self.stats.wall_s = time.perf_counter() - wall0
-            self.stats.cpu_s = time.process_time() - cpu0
+            stats.wall_s = time.perf_counter() - wall0
+            stats.cpu_s = time.process_time() - cpu0
 
     def _check_watchdog(self) -> None:
         if self.watchdog is not None:

@@ -257,3 +257,53 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     layout = BitLayout(message)
     assert bytes(layout.encode(physical)) == expected
     assert layout.decode(expected) == physical
+
+
+def _generic_packer(node: str) -> Packer:
+    """A packer with the fused fast path switched off (the reference path)."""
+    packer = Packer(CONTRACT, node)
+    for tx in packer._tx.values():
+        tx.fused = None
+    return packer
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data())
+@pytest.mark.parametrize("name", sorted(CONTRACT.messages))
+def test_fused_pack_matches_the_generic_path(name: str, data: st.DataObject) -> None:
+    """Same bytes, counters and saturation counts, in and out of range, frame after frame."""
+    spec = CONTRACT.message(name)
+    node = spec.senders[0]
+    fast, generic = Packer(CONTRACT, node), _generic_packer(node)
+    assert fast._tx[name].fused is not None
+    for _ in range(3):
+        values = {}
+        for s in spec.message.signals:
+            if s.name in ("Counter", "CRC", "Checksum"):
+                continue
+            low, high = float(s.minimum), float(s.maximum)
+            span = max(high - low, 1.0)
+            values[s.name] = data.draw(
+                st.one_of(
+                    st.floats(low, high),
+                    st.floats(low - span, high + span),
+                    st.sampled_from([low, high]),
+                    st.integers(int(low), int(high)) if high - low >= 1 else st.just(low),
+                )
+            )
+        a, b = fast.pack(name, values), generic.pack(name, values)
+        assert (a.arbitration_id, bytes(a.data), a.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
+        assert a.is_extended_id and not a.is_remote_frame and not a.is_error_frame
+    assert fast.saturations == generic.saturations
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
+def test_fused_pack_refuses_like_the_generic_path(bad: float) -> None:
+    for packer in (Packer(CONTRACT, "TCU"), _generic_packer("TCU")):
+        with pytest.raises(EncodeError, match="SacMotorVoltage is not finite"):
+            packer.pack("SAC_CMD", sac_signals(bad))
+        values = sac_signals()
+        del values["SacEnable"]
+        with pytest.raises(EncodeError, match="missing signal SacEnable"):
+            packer.pack("SAC_CMD", values)
+        assert packer._counters == {}  # a refused frame uses no counter value
