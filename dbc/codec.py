@@ -21,9 +21,9 @@ from __future__ import annotations
 import enum
 import math
 from collections import Counter
-from collections.abc import Collection, Iterable, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
-from typing import cast
+from typing import Any, cast
 
 import can
 from cantools.database.can import Message, Signal
@@ -68,7 +68,7 @@ class BitLayout:
     bytes against cantools for every message.
     """
 
-    __slots__ = ("fields", "length", "padding")
+    __slots__ = ("fast_decode", "fields", "length", "padding")
 
     def __init__(self, message: Message) -> None:
         self.length = message.length
@@ -87,6 +87,10 @@ class BitLayout:
                 s.conversion.offset,
             )
             for s in message.signals
+        )
+        #: :meth:`decode` as straight-line code for this layout (same values)
+        self.fast_decode: Callable[[bytes | bytearray], dict[str, float]] = (
+            _compile_decode(self.fields) or self.decode
         )
 
     @staticmethod
@@ -124,6 +128,84 @@ class BitLayout:
                 raw -= mask + 1
             out[name] = raw * scale + offset
         return out
+
+
+def _literal(value: object) -> str | None:
+    """Source text that evaluates to exactly ``value`` (an int or a float), or None."""
+    if type(value) is int or (type(value) is float and math.isfinite(value)):
+        return repr(value)
+    return None
+
+
+_COMPILED: dict[str, Callable[..., Any]] = {}  # source -> function: each layout once
+
+
+def _compile(source: str, name: str) -> Callable[..., Any]:
+    function = _COMPILED.get(source)
+    if function is None:
+        namespace: dict[str, Any] = {}
+        # the text is generated here from the DBC's numbers (no outside input)
+        exec(compile(source, f"<dbc.codec {name}>", "exec"), namespace)
+        function = _COMPILED[source] = namespace[name]
+    return function
+
+
+def _compile_decode(
+    fields: tuple[tuple[str, int, int, int, float, float], ...],
+) -> Callable[[bytes | bytearray], dict[str, float]] | None:
+    """:meth:`BitLayout.decode` unrolled: one dict display, constants inline.
+
+    Sign extension is ``(raw ^ sign_bit) - sign_bit`` (equal to the loop's
+    ``raw - (mask + 1)`` when the sign bit is set); ``raw * scale + offset`` is
+    computed with the same numbers, so the values are the same objects' values.
+    """
+    items = []
+    for name, start, mask, sign_bit, scale, offset in fields:
+        scale_text, offset_text = _literal(scale), _literal(offset)
+        if scale_text is None or offset_text is None:
+            return None
+        raw = f"((acc >> {start}) & {mask})"
+        if sign_bit:
+            raw = f"(({raw} ^ {sign_bit}) - {sign_bit})"
+        items.append(f"        {name!r}: {raw} * {scale_text} + {offset_text},")
+    source = "\n".join(
+        [
+            "def decode(data, _from_bytes=int.from_bytes):",
+            "    acc = _from_bytes(data, 'little')",
+            "    return {",
+            *items,
+            "    }",
+        ]
+    )
+    return cast(Callable[[bytes | bytearray], dict[str, float]], _compile(source, "decode"))
+
+
+def _compile_pack(
+    fused: tuple[tuple[str, float, float, int, int, float, float], ...], base: int
+) -> Callable[[SignalValues], int | None] | None:
+    """The fused pack walk for the common case, unrolled: every value present and
+    inside its range gives the payload bits (counter not included); anything else
+    gives ``None`` (or KeyError) and :meth:`Packer.pack` takes the checked walk,
+    which raises or saturates and counts. No side effects either way."""
+    reads, checks, terms = [], [], [str(base)]
+    for i, (name, low, high, start, mask, scale, offset) in enumerate(fused):
+        texts = [_literal(x) for x in (low, high, scale, offset)]
+        if any(t is None for t in texts):
+            return None
+        low_t, high_t, scale_t, offset_t = texts
+        reads.append(f"    v{i} = signals[{name!r}]")
+        checks.append(f"{low_t} <= v{i} <= {high_t}")
+        terms.append(f"((round((v{i} - {offset_t}) / {scale_t}) & {mask}) << {start})")
+    source = "\n".join(
+        [
+            "def pack(signals):",
+            *reads,
+            f"    if {' and '.join(checks) or 'True'}:",
+            f"        return {' | '.join(terms)}",
+            "    return None",
+        ]
+    )
+    return cast(Callable[[SignalValues], "int | None"], _compile(source, "pack"))
 
 
 class Reject(enum.Enum):
@@ -212,6 +294,7 @@ class _TxMessage:
         "bits",
         "counter_bits",
         "e2e",
+        "fast_bits",
         "frame_id",
         "fused",
         "has_e2e",
@@ -248,6 +331,8 @@ class _TxMessage:
         #: mask, scale, offset) per signal, the constant bits (padding, checksum 0)
         #: and the counter's bits for each counter value
         self.fused: tuple[tuple[str, float, float, int, int, float, float], ...] | None = None
+        #: the fused walk unrolled for values all present and in range (_compile_pack)
+        self.fast_bits: Callable[[SignalValues], int | None] | None = None
         self.base = 0
         self.counter_bits: tuple[int, ...] = ()
         self.length = spec.message.length
@@ -266,6 +351,7 @@ class _TxMessage:
                 self.counter_bits = tuple(
                     _raw_bits(placement[COUNTER_SIGNAL], c) for c in range(COUNTER_MODULO)
                 )
+            self.fast_bits = _compile_pack(self.fused, self.base)
 
 
 def _placement(field: tuple[int, int, int, float, float]) -> tuple[int, int, float, float]:
@@ -336,6 +422,22 @@ class Packer:
             tx = self._tx[name]
         except KeyError:
             raise EncodeError(f"unknown message {name!r}") from None
+        fast_bits = tx.fast_bits
+        if fast_bits is not None:
+            try:
+                acc = fast_bits(signals)
+            except KeyError:  # a missing signal: the checked walk names it
+                acc = None
+            if acc is not None:
+                if tx.has_e2e:
+                    counters = self._counters
+                    counter = (counters.get(name, -1) + 1) % COUNTER_MODULO
+                    counters[name] = counter
+                    data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
+                    tx.e2e.seal(tx.frame_id, data)
+                else:
+                    data = bytearray(acc.to_bytes(tx.length, "little"))
+                return extended_frame(tx.frame_id, data)
         fused = tx.fused
         if fused is not None:
             return self._pack_fused(tx, fused, name, signals)
@@ -581,7 +683,7 @@ class Parser:
                     return None
         try:
             if rx.bits is not None:
-                signals = rx.bits.decode(data)
+                signals = rx.bits.fast_decode(data)
             else:
                 signals = decode_values(rx.message, bytes(data))
         except Exception:  # cantools raises several types on garbage

@@ -257,13 +257,18 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     layout = BitLayout(message)
     assert bytes(layout.encode(physical)) == expected
     assert layout.decode(expected) == physical
+    assert layout.fast_decode is not layout.decode  # the unrolled decoder is in use
+    assert layout.fast_decode(expected) == physical
 
 
-def _generic_packer(node: str) -> Packer:
-    """A packer with the fused fast path switched off (the reference path)."""
+def _generic_packer(node: str, walk: bool = False) -> Packer:
+    """A packer with the fast paths switched off: the generic reference path, or
+    (``walk``) the checked fused walk without its unrolled common case."""
     packer = Packer(CONTRACT, node)
     for tx in packer._tx.values():
-        tx.fused = None
+        tx.fast_bits = None
+        if not walk:
+            tx.fused = None
     return packer
 
 
@@ -274,8 +279,8 @@ def test_fused_pack_matches_the_generic_path(name: str, data: st.DataObject) -> 
     """Same bytes, counters and saturation counts, in and out of range, frame after frame."""
     spec = CONTRACT.message(name)
     node = spec.senders[0]
-    fast, generic = Packer(CONTRACT, node), _generic_packer(node)
-    assert fast._tx[name].fused is not None
+    fast, walk, generic = Packer(CONTRACT, node), _generic_packer(node, True), _generic_packer(node)
+    assert fast._tx[name].fast_bits is not None
     for _ in range(3):
         values = {}
         for s in spec.message.signals:
@@ -291,15 +296,16 @@ def test_fused_pack_matches_the_generic_path(name: str, data: st.DataObject) -> 
                     st.integers(int(low), int(high)) if high - low >= 1 else st.just(low),
                 )
             )
-        a, b = fast.pack(name, values), generic.pack(name, values)
+        a, w, b = fast.pack(name, values), walk.pack(name, values), generic.pack(name, values)
         assert (a.arbitration_id, bytes(a.data), a.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
+        assert (w.arbitration_id, bytes(w.data), w.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
         assert a.is_extended_id and not a.is_remote_frame and not a.is_error_frame
-    assert fast.saturations == generic.saturations
+    assert fast.saturations == walk.saturations == generic.saturations
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
 def test_fused_pack_refuses_like_the_generic_path(bad: float) -> None:
-    for packer in (Packer(CONTRACT, "TCU"), _generic_packer("TCU")):
+    for packer in (Packer(CONTRACT, "TCU"), _generic_packer("TCU", True), _generic_packer("TCU")):
         with pytest.raises(EncodeError, match="SacMotorVoltage is not finite"):
             packer.pack("SAC_CMD", sac_signals(bad))
         values = sac_signals()
