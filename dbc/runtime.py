@@ -853,10 +853,18 @@ class LockstepParticipant:
 class RealtimeLoop:
     """Runs a node on the wall clock (HIL): 1 ms ticks, sleep then spin.
 
+    Each wait sleeps until ``spin_s`` before the tick is due, then spends that
+    spin window reading the frames already queued (they are handed to the node
+    with the coming tick's time, as if read when it starts) as long as
+    ``drain_guard_s`` is left, then spins until the tick is due. At the tick's
+    start it reads what came in since, then steps.
+
     :param period_ms: the node steps on ticks divisible by this; it reads the
         bus every tick.
     :param spin_s: the last part of each wait is spent spinning, not sleeping
         (``time.sleep`` overshoots by up to a scheduler quantum).
+    :param drain_guard_s: no frame is read in the spin window later than this
+        before the tick is due (reading one must not make the tick late).
     :param deadline_budget_s: a tick starting later than this counts as a
         deadline miss.
     """
@@ -873,11 +881,13 @@ class RealtimeLoop:
         on_tick: Callable[[int], None] | None = None,
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
+        drain_guard_s: float = 0.0001,
     ) -> None:
         self.bus = bus
         self.node = node
         self.period_ms = period_ms
         self.spin_s = spin_s
+        self.drain_guard_s = drain_guard_s
         self.deadline_budget_s = deadline_budget_s
         self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
@@ -886,51 +896,76 @@ class RealtimeLoop:
         self.own = _own_addresses(contract, node)
         self.stats = RuntimeStats(node.identities[0], "realtime")
 
-    def _drain(self, now_ms: int) -> None:
-        while True:
-            msg = _recv(self.bus, 0.0, self.stats)
+    def _drain(self, now_ms: int, until: float | None = None) -> None:
+        """Hand over the queued frames (as long as ``clock() < until``, if given)."""
+        stats, own, receive, recv, clock = (
+            self.stats,
+            self.own,
+            self.node.receive,
+            self.bus.recv,
+            self.clock,
+        )
+        while until is None or clock() < until:
+            try:
+                msg = recv(0.0)
+            except _TRANSPORT_ERRORS:
+                stats.transport_errors += 1
+                continue
             if msg is None:
                 return
-            if msg.arbitration_id & 0xFF in self.own:
+            if msg.arbitration_id & 0xFF in own:
                 continue
-            self.stats.frames_received += 1
-            self.node.receive(msg, now_ms)
+            stats.frames_received += 1
+            receive(msg, now_ms)
 
     def run(self, max_ticks: int | None = None) -> RuntimeStats:
         """Run until the node finishes, ``max_ticks`` or a stop signal."""
         wall0, cpu0 = time.perf_counter(), time.process_time()
-        start = self.clock()
+        clock, sleep, stats, stop, node, send = (
+            self.clock,
+            self.sleep,
+            self.stats,
+            self.stop,
+            self.node,
+            self.bus.send,
+        )
+        spin_s, budget_s, period = self.spin_s, self.deadline_budget_s, self.period_ms
+        drain_before_s = self.drain_guard_s
+        lateness = stats.lateness_s
+        start = clock()
         tick = 0
         try:
-            while not self.stop and (max_ticks is None or tick < max_ticks):
+            while not stop and (max_ticks is None or tick < max_ticks):
                 due = start + tick * TICK_S
-                remaining = due - self.clock()
-                if remaining > self.spin_s:
-                    self.sleep(remaining - self.spin_s)
-                while self.clock() < due:
+                remaining = due - clock()
+                if remaining > spin_s:
+                    sleep(remaining - spin_s)
+                if remaining > drain_before_s:  # the spin window: read the queue first
+                    self._drain(tick, due - drain_before_s)
+                while clock() < due:
                     pass
-                late = self.clock() - due
-                self.stats.lateness_s.append(late)
+                late = clock() - due
+                lateness.append(late)
                 if late > TICK_S:
-                    self.stats.overruns += 1
-                if late > self.deadline_budget_s:
-                    self.stats.deadline_misses += 1
+                    stats.overruns += 1
+                if late > budget_s:
+                    stats.deadline_misses += 1
                 self._drain(tick)
-                if tick % self.period_ms == 0:
-                    for msg in self.node.step(tick):
-                        self.bus.send(msg)
-                        self.stats.frames_sent += 1
-                    self.stats.steps += 1
+                if tick % period == 0:
+                    for msg in node.step(tick):
+                        send(msg)
+                        stats.frames_sent += 1
+                    stats.steps += 1
                     if self.on_tick is not None:
                         self.on_tick(tick)
-                self.stats.ticks += 1
+                stats.ticks += 1
                 tick += 1
-                if self.node.finished:
+                if node.finished:
                     break
-            if self.stop:
-                self.stats.interrupted = True
-                self.stats.end_state = "interrupted"
+            if stop:
+                stats.interrupted = True
+                stats.end_state = "interrupted"
         finally:
-            self.stats.wall_s = time.perf_counter() - wall0
-            self.stats.cpu_s = time.process_time() - cpu0
-        return self.stats
+            stats.wall_s = time.perf_counter() - wall0
+            stats.cpu_s = time.process_time() - cpu0
+        return stats

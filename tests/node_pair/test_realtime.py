@@ -93,3 +93,46 @@ def test_frames_between_ticks_are_read_with_the_tick_time(
     buses[1].send(emt.pack("EMT_SENS1", values))
     RealtimeLoop(buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep).run(3)
     assert node.heard == [("EMT_SENS1", 0)]
+
+
+class SendsDuringStep(SlowNode):
+    """Has the other bus send EMT_SENS1 while it steps tick 0; notes when it hears it."""
+
+    def __init__(self, clock: FakeClock, other: can.BusABC) -> None:
+        super().__init__(clock, {})
+        self.other = other
+        self.heard_at: list[float] = []
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        super().on_message(frame, now_ms)
+        self.heard_at.append(self.clock.now)
+
+    def step(self, tick: int) -> list[can.Message]:
+        if tick == 0:
+            from dbc.codec import Packer
+
+            values = {"SacMotorAngle": 0.5, "SacMotorSpeed": 0.0, "SacMotorCurrent": 0.0}
+            self.other.send(Packer(CONTRACT, "EMT").pack("EMT_SENS1", values))
+        return super().step(tick)
+
+
+@pytest.mark.parametrize("guard_s", [0.0001, 0.0003])
+def test_frames_queued_while_waiting_are_read_in_the_spin_window(
+    buses: tuple[can.BusABC, can.BusABC], guard_s: float
+) -> None:
+    """Read before the tick is due (in the spin window, if the guard leaves time),
+    always with the coming tick's time, and never inside the guard."""
+    clock = FakeClock()
+    node = SendsDuringStep(clock, buses[1])
+    loop = RealtimeLoop(
+        buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, drain_guard_s=guard_s
+    )
+    start = clock.now
+    stats = loop.run(3)
+    assert node.heard == [("EMT_SENS1", 1)]
+    due_1 = start + 0.001
+    if guard_s < loop.spin_s:  # sleep ends 150 us before due: 50 us to read in
+        assert due_1 - loop.spin_s < node.heard_at[0] < due_1 - guard_s
+    else:
+        assert node.heard_at[0] > due_1
+    assert max(stats.lateness_s) < 5e-6
