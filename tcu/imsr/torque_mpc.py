@@ -414,6 +414,13 @@ class TorqueRecoveryMpc(_MpcPhase):
             # torque). Near the lock the engine's brake torque is about -capacity (slip
             # rate ~0), so the input torque does not jump when it locks.
             end = min(end, em_max - self.params.supervisor.start_clutch_capacity_nm)
+        elif self.stage == "slip" and y[0] > 0.0:
+            # the mirror case (a running engine above the input, e.g. overrun after a
+            # downshift under regenerative torque): the clutch pulls the engine down and
+            # pushes the input, so keep it the same headroom above the EM's lower limit;
+            # without it the input torque band pins the clutch at zero while the EM
+            # holds its limit, and only the engine's drag closes the slip
+            end = max(end, em_min + self.params.supervisor.start_clutch_capacity_nm)
         ref_t = self._torque_reference(y[1], end, rate)
         band = c.torque_band_nm
         y_min = np.column_stack([np.full(f, -_INF), ref_t - band])

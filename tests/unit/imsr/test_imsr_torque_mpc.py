@@ -87,3 +87,4 @@ def test_unsolved_qp_takes_the_ramp_and_is_counted(monkeypatch: pytest.MonkeyPat
     out = ctl.update(_inputs(0))
     assert out == ramp.update(_inputs(0))
     assert ctl.fallbacks == 1 and ctl.mpc.stats.fallbacks == 1
+
