@@ -38,6 +38,8 @@ from dbc.database import (
 )
 from dbc.e2e import (
     COUNTER_MODULO,
+    CRC8_TABLE,
+    CRC8_XOR_OUT,
     crc_state,
     data_id_bytes,
     j1939_tsc1_checksum,
@@ -240,6 +242,8 @@ class _E2ELayout:
         "checksum_shift",
         "counter_byte",
         "counter_shift",
+        "crc_after",
+        "crc_before",
         "crc_byte",
         "data_id",
         "data_id_state",
@@ -252,12 +256,16 @@ class _E2ELayout:
         self.data_id_state = crc_state(self.data_id)  # the constant prefix, once
         self.counter_byte = self.counter_shift = 0
         self.crc_byte = self.checksum_byte = self.checksum_shift = 0
+        self.crc_before = self.crc_after = slice(0, 0)
         if spec.e2e is E2EProfile.NONE:
             return
         counter = spec.message.get_signal_by_name(COUNTER_SIGNAL)
         self.counter_byte, self.counter_shift = divmod(counter.start, 8)
         if spec.e2e is E2EProfile.CRC8_SAE_J1850:
             self.crc_byte = spec.message.get_signal_by_name(CRC_SIGNAL).start // 8
+            #: the payload bytes the CRC covers, around the CRC byte (e2e.message_crc)
+            self.crc_before = slice(0, self.crc_byte)
+            self.crc_after = slice(self.crc_byte + 1, None)
         else:
             checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
             self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
@@ -434,7 +442,16 @@ class Packer:
                     counter = (counters.get(name, -1) + 1) % COUNTER_MODULO
                     counters[name] = counter
                     data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
-                    tx.e2e.seal(tx.frame_id, data)
+                    e2e = tx.e2e
+                    if e2e.profile is _CRC8:  # e2e.message_crc, inline
+                        crc = e2e.data_id_state
+                        for byte in data[e2e.crc_before]:
+                            crc = CRC8_TABLE[crc ^ byte]
+                        for byte in data[e2e.crc_after]:
+                            crc = CRC8_TABLE[crc ^ byte]
+                        data[e2e.crc_byte] = crc ^ CRC8_XOR_OUT
+                    else:
+                        e2e.seal(tx.frame_id, data)
                 else:
                     data = bytearray(acc.to_bytes(tx.length, "little"))
                 return extended_frame(tx.frame_id, data)
@@ -659,11 +676,13 @@ class Parser:
             return None
         if rx.has_e2e:
             e2e = rx.e2e
-            if e2e.profile is _CRC8:
-                crc_byte = e2e.crc_byte
-                intact = data[crc_byte] == message_crc(
-                    e2e.data_id, data, crc_byte, e2e.data_id_state
-                )
+            if e2e.profile is _CRC8:  # e2e.message_crc, inline
+                crc = e2e.data_id_state
+                for byte in data[e2e.crc_before]:
+                    crc = CRC8_TABLE[crc ^ byte]
+                for byte in data[e2e.crc_after]:
+                    crc = CRC8_TABLE[crc ^ byte]
+                intact = data[e2e.crc_byte] == crc ^ CRC8_XOR_OUT
             else:
                 intact = e2e.intact(arbitration_id, data)
             if not intact:

@@ -38,6 +38,8 @@ def _make_crc8_table(poly: int) -> tuple[int, ...]:
 
 
 _CRC8_TABLE = _make_crc8_table(CRC8_POLY)
+#: the CRC-8 table, for callers that inline :func:`message_crc` on a hot path
+CRC8_TABLE = _CRC8_TABLE
 
 
 def crc8_sae_j1850(data: bytes | bytearray, init: int = CRC8_INIT) -> int:

@@ -174,6 +174,10 @@ class CanNode(Node):
             name: next(i for i in self.identities if i in spec.senders)
             for name, spec in unique.items()
         }
+        #: message name -> the pack method of the packer that sends it
+        self._pack_of = {
+            name: self.packers[sender].pack for name, sender in self._sender_of.items()
+        }
 
     def receive(self, msg: can.Message, now_ms: int) -> None:
         decoded = self.parser.parse(msg, now_ms)
@@ -186,7 +190,11 @@ class CanNode(Node):
 
     def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
         """Pack ``name`` as the identity of this process that sends it."""
-        return self.packers[self._sender_of[name]].pack(name, signals)
+        try:
+            pack = self._pack_of[name]
+        except KeyError:  # not scheduled here: as before, the sender lookup fails
+            return self.packers[self._sender_of[name]].pack(name, signals)
+        return pack(name, signals)
 
 
 @dataclass
@@ -610,7 +618,7 @@ class LockstepMaster:
         deadline = start + self.timeout_s
         resend_at = start + SYNC_RESEND_S
         while waiting:
-            if stop:  # SIGINT/SIGTERM: the run ends after this tick (END)
+            if stop.signum is not None:  # SIGINT/SIGTERM: the run ends after this tick (END)
                 return
             now = monotonic()
             remaining = deadline - now
@@ -751,7 +759,7 @@ class LockstepParticipant:
         try:
             while True:
                 now = monotonic()
-                if stop:
+                if stop.signum is not None:  # bool(stop), without the call
                     stats.interrupted = True
                     stats.end_state = "interrupted"
                     return stats
