@@ -711,12 +711,17 @@ class LockstepParticipant:
 
     def _deliver_peer(self, msg: can.Message) -> None:
         """Hold a peer's frame until its SIM_ACK says which tick it belongs to."""
-        source = msg.arbitration_id & 0xFF
-        batch = self._held.setdefault(source, [])
+        arbitration_id = msg.arbitration_id
+        source = arbitration_id & 0xFF
+        holding = self._held
+        batch = holding.get(source)
+        if batch is None:
+            batch = holding[source] = []
         batch.append(msg)
-        if not self.sim.is_ack(msg):
-            return
-        del self._held[source]
+        sim = self.sim
+        if (arbitration_id >> 8) & 0x3FFFF != sim.ack_pgn or msg.dlc != sim.ack_length:
+            return  # not its SIM_ACK (sim.is_ack)
+        del holding[source]
         try:
             _, tick, kind = self.sim.read_ack(msg)
         except ValueError:
@@ -729,13 +734,20 @@ class LockstepParticipant:
 
     def _release(self, tick: int) -> None:
         """Hand over the peers' frames of ticks up to ``tick`` (we have stepped it)."""
-        if not self._pending:
+        pending = self._pending
+        if not pending:
+            return
+        receive = self.node.receive
+        if len(pending) == 1 and pending[0][0] <= tick:  # the usual case: one batch, due
+            for held in pending[0][1]:
+                receive(held, tick)
+            pending.clear()
             return
         keep = []
-        for owner_tick, batch in self._pending:
+        for owner_tick, batch in pending:
             if owner_tick <= tick:
                 for held in batch:
-                    self.node.receive(held, tick)
+                    receive(held, tick)
             else:
                 keep.append((owner_tick, batch))
         self._pending = keep
