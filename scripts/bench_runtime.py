@@ -225,6 +225,7 @@ def main() -> int:
     )
     print(f"schedule: {frames_per_s} vehicle frames per simulated second, + SIM_SYNC/SIM_ACK")
     print(f"ticks per measurement: {args.ticks}")
+    print(f"load average (1/5/15 min) at start: {_load()}")
     print()
     rtf_inproc = inproc(args.ticks)
     print(f"inproc (3 nodes, 1 process)        rtf {rtf_inproc:6.2f}x real time")
@@ -256,7 +257,16 @@ def main() -> int:
             f"{r['late_max_ms']:.3f}   deadline misses (>0.5 ms) "
             f"{int(r['deadline_misses'])}"
         )
+    print(f"load average (1/5/15 min) at end: {_load()}")
     return 0
+
+
+def _load() -> str:
+    """The machine is shared: the figures mean little without its load."""
+    try:
+        return " ".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:
+        return "unknown"
 
 
 def _cpu_model() -> str:
