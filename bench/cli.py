@@ -56,7 +56,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except (ValueError, scenarios.ScenarioError) as exc:
         print(f"bench run: {exc}", file=sys.stderr)
         return 2
-    strategies = list(AVAILABLE_STRATEGIES) if args.strategy == "all" else [args.strategy]
+    chosen = args.strategy or ["all"]
+    wanted = list(AVAILABLE_STRATEGIES) if "all" in chosen else chosen
+    strategies = list(dict.fromkeys(wanted))  # in the order given, each once
     missing = [s for s in strategies if s not in AVAILABLE_STRATEGIES]
     if missing:
         print(
@@ -65,12 +67,6 @@ def _cmd_run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    if args.strategy == "all" and len(AVAILABLE_STRATEGIES) < 3:
-        print(
-            "bench run: note: strategy imsr is not built yet (issue 5); running "
-            + ", ".join(AVAILABLE_STRATEGIES),
-            file=sys.stderr,
-        )
     out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
     out.mkdir(parents=True, exist_ok=True)
     if not args.out:
@@ -155,7 +151,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="scenario (repeatable): sim1, sim2-heavy, sim2-light, bench-accel, "
         "bench-decel, bench (default: bench)",
     )
-    run.add_argument("--strategy", choices=["none", "pid", "imsr", "all"], default="all")
+    run.add_argument(
+        "--strategy",
+        action="append",
+        choices=["none", "pid", "imsr", "all"],
+        help="strategy (repeatable, run in the order given; default: all)",
+    )
     run.add_argument(
         "--transport",
         choices=["inproc", "udp", "socketcan"],

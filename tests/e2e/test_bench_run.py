@@ -182,3 +182,13 @@ def test_sigint_leaves_a_readable_log_and_partial_metrics(
 
     frames = sum(1 for _ in can.LogReader(str(log)))
     assert frames == run["frames"] and frames > 1000
+
+
+def test_repeated_strategies_run_in_the_order_given(tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    done = _bench("run", "--scenario", "sim3-noise", "--strategy", "pid", "--strategy", "none",
+                  "--strategy", "pid", "--transport", "inproc", "--no-plots", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    assert [r["strategy"] for r in _runs(out)] == ["pid", "none"]
+    bad = _bench("run", "--strategy", "lqr", "--transport", "inproc", "--out", str(out))
+    assert bad.returncode == 2 and "--strategy" in bad.stderr and "lqr" in bad.stderr
