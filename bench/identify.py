@@ -223,8 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--seed", type=int, default=DEFAULT_SEED,
                     help=f"excitation seed (default {DEFAULT_SEED}; point i uses seed + i)")
     ap.add_argument("--check", action="store_true",
-                    help="do not write: identify and compare with the file at --out "
-                    "(exit 1 if they differ)")
+                    help="do not write --out: identify and compare with it (exit 1 if they "
+                    "differ; the new file is kept beside the logs as <out>.check.npz)")
     return ap
 
 
@@ -271,9 +271,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.write(f"{name}: held-out fit {fit} % (slip, input torque), "
                          f"{share:.1%} of the samples in the regime\n")
     if args.check:
-        fresh = Path(args.out).with_name(Path(args.out).stem + ".check.npz")
-        tmp_dir = Path(logs[OPERATING_POINTS[0]]).parent
-        fresh = tmp_dir / fresh.name
+        # the fresh file is kept beside the experiment's logs, for a look at the difference
+        fresh = logs[OPERATING_POINTS[0]].parent / f"{Path(args.out).stem}.check.npz"
         save_predictors(fresh, preds, meta)
         try:
             problems = compare(fresh, args.out)
