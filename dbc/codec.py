@@ -43,7 +43,6 @@ from dbc.e2e import (
     crc_state,
     data_id_bytes,
     j1939_tsc1_checksum,
-    message_crc,
 )
 from dbc.errors import EncodeError
 from dbc.health import MessageHealth
@@ -270,13 +269,24 @@ class _E2ELayout:
             checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
             self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
 
+    def crc8(self, data: bytes | bytearray) -> int:
+        """CRC-8 SAE J1850 of the data ID and the payload around the CRC byte: what
+        :func:`dbc.e2e.message_crc` gives, with the data ID's state and the slices
+        precomputed (the hot path of every pack and parse)."""
+        crc = self.data_id_state
+        for byte in data[self.crc_before]:
+            crc = CRC8_TABLE[crc ^ byte]
+        for byte in data[self.crc_after]:
+            crc = CRC8_TABLE[crc ^ byte]
+        return crc ^ CRC8_XOR_OUT
+
     def read_counter(self, data: bytes | bytearray) -> int:
         return (data[self.counter_byte] >> self.counter_shift) & 0x0F
 
     def seal(self, arbitration_id: int, data: bytearray) -> None:
         """Write the checksum or CRC into ``data`` (counter already set)."""
         if self.profile is E2EProfile.CRC8_SAE_J1850:
-            data[self.crc_byte] = message_crc(self.data_id, data, self.crc_byte, self.data_id_state)
+            data[self.crc_byte] = self.crc8(data)
         elif self.profile is E2EProfile.J1939_TSC1:
             mask = 0x0F << self.checksum_shift
             data[self.checksum_byte] &= ~mask & 0xFF
@@ -285,9 +295,7 @@ class _E2ELayout:
 
     def intact(self, arbitration_id: int, data: bytes | bytearray) -> bool:
         if self.profile is E2EProfile.CRC8_SAE_J1850:
-            return data[self.crc_byte] == message_crc(
-                self.data_id, data, self.crc_byte, self.data_id_state
-            )
+            return data[self.crc_byte] == self.crc8(data)
         if self.profile is E2EProfile.J1939_TSC1:
             got = (data[self.checksum_byte] >> self.checksum_shift) & 0x0F
             return got == j1939_tsc1_checksum(arbitration_id, data)
@@ -443,13 +451,8 @@ class Packer:
                     counters[name] = counter
                     data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
                     e2e = tx.e2e
-                    if e2e.profile is _CRC8:  # e2e.message_crc, inline
-                        crc = e2e.data_id_state
-                        for byte in data[e2e.crc_before]:
-                            crc = CRC8_TABLE[crc ^ byte]
-                        for byte in data[e2e.crc_after]:
-                            crc = CRC8_TABLE[crc ^ byte]
-                        data[e2e.crc_byte] = crc ^ CRC8_XOR_OUT
+                    if e2e.profile is _CRC8:
+                        data[e2e.crc_byte] = e2e.crc8(data)
                     else:
                         e2e.seal(tx.frame_id, data)
                 else:
@@ -676,13 +679,8 @@ class Parser:
             return None
         if rx.has_e2e:
             e2e = rx.e2e
-            if e2e.profile is _CRC8:  # e2e.message_crc, inline
-                crc = e2e.data_id_state
-                for byte in data[e2e.crc_before]:
-                    crc = CRC8_TABLE[crc ^ byte]
-                for byte in data[e2e.crc_after]:
-                    crc = CRC8_TABLE[crc ^ byte]
-                intact = data[e2e.crc_byte] == crc ^ CRC8_XOR_OUT
+            if e2e.profile is _CRC8:
+                intact = data[e2e.crc_byte] == e2e.crc8(data)
             else:
                 intact = e2e.intact(arbitration_id, data)
             if not intact:

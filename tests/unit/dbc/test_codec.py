@@ -313,3 +313,19 @@ def test_fused_pack_refuses_like_the_generic_path(bad: float) -> None:
         with pytest.raises(EncodeError, match="missing signal SacEnable"):
             packer.pack("SAC_CMD", values)
         assert packer._counters == {}  # a refused frame uses no counter value
+
+
+@settings(max_examples=50, deadline=None)
+@given(payload=st.binary(min_size=8, max_size=8))
+def test_layout_crc8_equals_the_reference_message_crc(payload: bytes) -> None:
+    from dbc.codec import _E2ELayout
+    from dbc.database import E2EProfile
+    from dbc.e2e import message_crc
+
+    contract = database.load()
+    crc_specs = [s for s in contract.messages.values() if s.e2e is E2EProfile.CRC8_SAE_J1850]
+    assert crc_specs
+    for spec in crc_specs:
+        layout = _E2ELayout(spec)
+        data = payload[: spec.message.length]
+        assert layout.crc8(data) == message_crc(layout.data_id, data, layout.crc_byte)
