@@ -223,26 +223,16 @@ def build_parser() -> argparse.ArgumentParser:
     report = sub.add_parser("report", help="rebuild report.md and plots from a run folder")
     report.add_argument("dir", type=Path)
     report.add_argument("--no-plots", action="store_true")
-    tune = sub.add_parser(
+    # listed here for `bench --help`; main() hands their options to their own parsers
+    sub.add_parser(
         "tune",
-        help="evolutionary tuning (differential_evolution, one budget) of the pid "
-        "gains and the imsr ESO gains",
-        add_help=False,
+        help="[pid|eso|all] [--check ...]: evolutionary tuning (differential_evolution, "
+        "one budget) of the pid gains and the imsr ESO gains",
     )
-    tune.add_argument("what", choices=["pid", "eso", "all"], nargs="?", default="all")
-    tune.add_argument(
-        "rest",
-        nargs=argparse.REMAINDER,
-        help="options of python -m tcu.tune_pid / tcu.tune_imsr (--check, ...)",
-    )
-    identify = sub.add_parser(
-        "identify", help="excitation experiment -> subspace predictor file for imsr", add_help=False
-    )
-    identify.add_argument(
-        "rest",
-        nargs=argparse.REMAINDER,
-        help="options of bench identify (--out FILE, --transport, --check, ...; "
-        "bench identify --help)",
+    sub.add_parser(
+        "identify",
+        help="excitation experiment over the bus -> subspace predictor file for imsr "
+        "(bench identify --help)",
     )
     return parser
 

@@ -138,7 +138,7 @@ def record_from_log(log_path: Path, point: OperatingPoint, sample_times_ms: Sequ
 
 
 def _core(point: str, duration_s: float, seed: int, cal: TorqueMpcCalibration) -> ExcitationCore:
-    return ExcitationCore(EXPERIMENTS[point], duration_s, seed, cal.sample_ms)
+    return ExcitationCore.at(point, duration_s, seed, cal.sample_ms)
 
 
 def run_experiments(out_dir: Path, transport: str, clock: str, duration_s: float, seed: int,

@@ -88,10 +88,9 @@ class TcuLaunch:
         """The TCU node for an in-process run."""
         core = None
         if self.excite is not None:
-            from tcu.excitation import EXPERIMENTS, ExcitationCore
+            from tcu.excitation import ExcitationCore
 
-            core = ExcitationCore(EXPERIMENTS[self.excite], self.excite_duration_s,
-                                  self.excite_seed)
+            core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed)
         return TcuNode(contract, self.strategy, core=core)
 
 

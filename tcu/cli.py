@@ -86,11 +86,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_FAILED
     core = None
     if args.excite is not None:
-        from tcu.excitation import EXPERIMENTS, ExcitationCore
+        from tcu.excitation import ExcitationCore
 
         if not (math.isfinite(args.excite_duration) and args.excite_duration > 0.0):
             parser.error(f"--excite-duration must be > 0 s, not {args.excite_duration:g}")
-        core = ExcitationCore(EXPERIMENTS[args.excite], args.excite_duration, args.excite_seed)
+        core = ExcitationCore.at(args.excite, args.excite_duration, args.excite_seed)
     node = TcuNode(
         contract,
         args.strategy,

@@ -141,6 +141,17 @@ class ExcitationCore:
         self._request = np.array([point.engine_nm, 0.0, point.em_nm])
         self._start_ms: int | None = None
 
+    @classmethod
+    def at(cls, point: str, duration_s: float, seed: int, sample_ms: int = 5) -> ExcitationCore:
+        """The experiment at one of :data:`EXPERIMENTS` by name.
+
+        :raises KeyError: for an unknown operating point (the message names the valid ones).
+        :raises ValueError: see the class.
+        """
+        if point not in EXPERIMENTS:
+            raise KeyError(f"unknown operating point {point!r}; valid: {', '.join(EXPERIMENTS)}")
+        return cls(EXPERIMENTS[point], duration_s, seed, sample_ms)
+
     @property
     def end_ms(self) -> int:
         """Ticks after the first one at which the excitation is over."""
