@@ -22,8 +22,7 @@ import enum
 import math
 from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Mapping
-from dataclasses import dataclass
-from typing import Any, cast
+from typing import Any, NamedTuple, cast
 
 import can
 from cantools.database.can import Message, Signal
@@ -141,53 +140,101 @@ def _literal(value: object) -> str | None:
 _COMPILED: dict[str, Callable[..., Any]] = {}  # source -> function: each layout once
 
 
-def _compile(source: str, name: str) -> Callable[..., Any]:
+def _compile(
+    source: str, name: str, constants: Mapping[str, object] | None = None
+) -> Callable[..., Any]:
     function = _COMPILED.get(source)
     if function is None:
-        namespace: dict[str, Any] = {}
+        namespace: dict[str, Any] = dict(constants or {})
         # the text is generated here from the DBC's numbers (no outside input)
         exec(compile(source, f"<dbc.codec {name}>", "exec"), namespace)
         function = _COMPILED[source] = namespace[name]
     return function
 
 
+def _raw_field(start: int, mask: int, sign_bit: int) -> str:
+    """Source text of a little-endian field's raw value read from the payload's
+    bytes ``d`` (small ints: cheaper than shifting one 64-bit int per field).
+
+    Equal to ``(int.from_bytes(d, "little") >> start) & mask`` (sign extended with
+    ``(raw ^ sign_bit) - sign_bit``, which equals ``raw - (mask + 1)`` when the sign
+    bit is set) for ``d`` of the message's length.
+    """
+    length = mask.bit_length()
+    first, shift = divmod(start, 8)
+    last = (start + length - 1) // 8
+    terms = [f"d[{first}]"] + [f"d[{i}] << {8 * (i - first)}" for i in range(first + 1, last + 1)]
+    raw = " | ".join(terms)
+    if shift:
+        raw = f"({raw}) >> {shift}" if len(terms) > 1 else f"{raw} >> {shift}"
+    if shift + length < 8 * len(terms):  # other fields share the top byte
+        raw = f"({raw}) & {mask}"
+    if sign_bit:
+        raw = f"(({raw}) ^ {sign_bit}) - {sign_bit}"
+    return raw
+
+
+def _physical(raw: str, scale: float, offset: float) -> str | None:
+    """Source text of ``raw * scale + offset`` with cantools' numbers, leaving out
+    the operations that cannot change the value or its type (an int scale of 1, an
+    int offset of 0 after a positive scale: no -0.0 to turn into 0.0)."""
+    scale_text, offset_text = _literal(scale), _literal(offset)
+    if scale_text is None or offset_text is None:
+        return None
+    text = f"({raw})"
+    if not (type(scale) is int and scale == 1):
+        text = f"{text} * {scale_text}"
+    if not (type(offset) is int and offset == 0 and scale > 0):
+        text = f"{text} + {offset_text}"
+    return text
+
+
 def _compile_decode(
     fields: tuple[tuple[str, int, int, int, float, float], ...],
 ) -> Callable[[bytes | bytearray], dict[str, float]] | None:
-    """:meth:`BitLayout.decode` unrolled: one dict display, constants inline.
-
-    Sign extension is ``(raw ^ sign_bit) - sign_bit`` (equal to the loop's
-    ``raw - (mask + 1)`` when the sign bit is set); ``raw * scale + offset`` is
-    computed with the same numbers, so the values are the same objects' values.
-    """
+    """:meth:`BitLayout.decode` unrolled: one dict display, constants inline, the
+    fields read from the bytes (data of the message's length only), so the values
+    are the same numbers of the same types (tests compare with cantools)."""
     items = []
     for name, start, mask, sign_bit, scale, offset in fields:
-        scale_text, offset_text = _literal(scale), _literal(offset)
-        if scale_text is None or offset_text is None:
+        value = _physical(_raw_field(start, mask, sign_bit), scale, offset)
+        if value is None:
             return None
-        raw = f"((acc >> {start}) & {mask})"
-        if sign_bit:
-            raw = f"(({raw} ^ {sign_bit}) - {sign_bit})"
-        items.append(f"        {name!r}: {raw} * {scale_text} + {offset_text},")
-    source = "\n".join(
-        [
-            "def decode(data, _from_bytes=int.from_bytes):",
-            "    acc = _from_bytes(data, 'little')",
-            "    return {",
-            *items,
-            "    }",
-        ]
-    )
+        items.append(f"        {name!r}: {value},")
+    source = "\n".join(["def decode(d):", "    return {", *items, "    }"])
     return cast(Callable[[bytes | bytearray], dict[str, float]], _compile(source, "decode"))
 
 
+def _crc8_expression(covered: Iterable[int], state: int) -> str:
+    """Source text of CRC-8 SAE J1850 over the payload bytes ``d[i]`` for ``i`` in
+    ``covered`` (in order), from the register ``state``, with the table as ``T``."""
+    expression = str(state)
+    for index in covered:
+        expression = f"T[{expression} ^ d[{index}]]"
+    return f"{expression} ^ {CRC8_XOR_OUT}"
+
+
+def _compile_crc8(covered: Iterable[int], state: int) -> Callable[[bytes | bytearray], int]:
+    """CRC-8 SAE J1850 over the payload bytes ``covered`` from the register ``state``
+    (the data ID's), as one expression: what :func:`dbc.e2e.message_crc` computes,
+    without its loop (tests compare the two)."""
+    source = f"def crc8(d, T=_T):\n    return {_crc8_expression(covered, state)}"
+    return cast(Callable[[bytes | bytearray], int], _compile(source, "crc8", {"_T": CRC8_TABLE}))
+
+
 def _compile_pack(
-    fused: tuple[tuple[str, float, float, int, int, float, float], ...], base: int
-) -> Callable[[SignalValues], int | None] | None:
+    fused: tuple[tuple[str, float, float, int, int, float, float], ...],
+    base: int,
+    length: int,
+    counter_start: int | None,
+    crc: tuple[int, tuple[int, ...], int] | None,
+) -> Callable[[SignalValues, int], bytearray | None] | None:
     """The fused pack walk for the common case, unrolled: every value present and
-    inside its range gives the payload bits (counter not included); anything else
-    gives ``None`` (or KeyError) and :meth:`Packer.pack` takes the checked walk,
-    which raises or saturates and counts. No side effects either way."""
+    inside its range gives the payload (with the rolling counter's value at
+    ``counter_start`` and, if ``crc`` = (CRC byte, covered bytes, data ID state) is
+    given, the CRC); anything else gives ``None`` (or KeyError) and
+    :meth:`Packer.pack` takes the checked walk, which raises or saturates and
+    counts. No side effects either way."""
     reads, checks, terms = [], [], [str(base)]
     for i, (name, low, high, start, mask, scale, offset) in enumerate(fused):
         texts = [_literal(x) for x in (low, high, scale, offset)]
@@ -197,16 +244,26 @@ def _compile_pack(
         reads.append(f"    v{i} = signals[{name!r}]")
         checks.append(f"{low_t} <= v{i} <= {high_t}")
         terms.append(f"((round((v{i} - {offset_t}) / {scale_t}) & {mask}) << {start})")
+    if counter_start is not None:
+        terms.append(f"(counter << {counter_start})")
+    body = [f"        d = bytearray(({' | '.join(terms)}).to_bytes({length}, 'little'))"]
+    if crc is not None:
+        crc_byte, covered, state = crc
+        body.append(f"        d[{crc_byte}] = {_crc8_expression(covered, state)}")
     source = "\n".join(
         [
-            "def pack(signals):",
+            "def pack(signals, counter, T=_T):",
             *reads,
             f"    if {' and '.join(checks) or 'True'}:",
-            f"        return {' | '.join(terms)}",
+            *body,
+            "        return d",
             "    return None",
         ]
     )
-    return cast(Callable[[SignalValues], "int | None"], _compile(source, "pack"))
+    return cast(
+        Callable[[SignalValues, int], "bytearray | None"],
+        _compile(source, "pack", {"_T": CRC8_TABLE}),
+    )
 
 
 class Reject(enum.Enum):
@@ -224,13 +281,17 @@ class Reject(enum.Enum):
     OUT_OF_RANGE = "out_of_range"  # a signal outside its DBC range
 
 
-@dataclass(frozen=True, slots=True)
-class Decoded:
+class Decoded(NamedTuple):
     """An accepted frame: message name, sender address and physical values."""
 
     name: str
     source: int
     signals: dict[str, float]
+
+
+#: builds a Decoded from its three fields without the Python-level ``__new__``
+#: (a third of the cost of a frozen dataclass; one per accepted frame)
+_new_tuple = tuple.__new__
 
 
 class _E2ELayout:
@@ -241,8 +302,7 @@ class _E2ELayout:
         "checksum_shift",
         "counter_byte",
         "counter_shift",
-        "crc_after",
-        "crc_before",
+        "crc8",
         "crc_byte",
         "data_id",
         "data_id_state",
@@ -255,37 +315,28 @@ class _E2ELayout:
         self.data_id_state = crc_state(self.data_id)  # the constant prefix, once
         self.counter_byte = self.counter_shift = 0
         self.crc_byte = self.checksum_byte = self.checksum_shift = 0
-        self.crc_before = self.crc_after = slice(0, 0)
+        #: CRC-8 SAE J1850 of the data ID and the payload around the CRC byte: what
+        #: :func:`dbc.e2e.message_crc` gives, as straight-line code for this layout
+        #: (the hot path of every pack and parse); ``None`` without a CRC
+        self.crc8: Callable[[bytes | bytearray], int] | None = None
         if spec.e2e is E2EProfile.NONE:
             return
         counter = spec.message.get_signal_by_name(COUNTER_SIGNAL)
         self.counter_byte, self.counter_shift = divmod(counter.start, 8)
         if spec.e2e is E2EProfile.CRC8_SAE_J1850:
             self.crc_byte = spec.message.get_signal_by_name(CRC_SIGNAL).start // 8
-            #: the payload bytes the CRC covers, around the CRC byte (e2e.message_crc)
-            self.crc_before = slice(0, self.crc_byte)
-            self.crc_after = slice(self.crc_byte + 1, None)
+            covered = [i for i in range(spec.message.length) if i != self.crc_byte]
+            self.crc8 = _compile_crc8(covered, self.data_id_state)
         else:
             checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
             self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
-
-    def crc8(self, data: bytes | bytearray) -> int:
-        """CRC-8 SAE J1850 of the data ID and the payload around the CRC byte: what
-        :func:`dbc.e2e.message_crc` gives, with the data ID's state and the slices
-        precomputed (the hot path of every pack and parse)."""
-        crc = self.data_id_state
-        for byte in data[self.crc_before]:
-            crc = CRC8_TABLE[crc ^ byte]
-        for byte in data[self.crc_after]:
-            crc = CRC8_TABLE[crc ^ byte]
-        return crc ^ CRC8_XOR_OUT
 
     def read_counter(self, data: bytes | bytearray) -> int:
         return (data[self.counter_byte] >> self.counter_shift) & 0x0F
 
     def seal(self, arbitration_id: int, data: bytearray) -> None:
         """Write the checksum or CRC into ``data`` (counter already set)."""
-        if self.profile is E2EProfile.CRC8_SAE_J1850:
+        if self.crc8 is not None:
             data[self.crc_byte] = self.crc8(data)
         elif self.profile is E2EProfile.J1939_TSC1:
             mask = 0x0F << self.checksum_shift
@@ -294,7 +345,7 @@ class _E2ELayout:
             data[self.checksum_byte] |= checksum << self.checksum_shift
 
     def intact(self, arbitration_id: int, data: bytes | bytearray) -> bool:
-        if self.profile is E2EProfile.CRC8_SAE_J1850:
+        if self.crc8 is not None:
             return data[self.crc_byte] == self.crc8(data)
         if self.profile is E2EProfile.J1939_TSC1:
             got = (data[self.checksum_byte] >> self.checksum_shift) & 0x0F
@@ -310,7 +361,7 @@ class _TxMessage:
         "bits",
         "counter_bits",
         "e2e",
-        "fast_bits",
+        "fast_data",
         "frame_id",
         "fused",
         "has_e2e",
@@ -347,8 +398,9 @@ class _TxMessage:
         #: mask, scale, offset) per signal, the constant bits (padding, checksum 0)
         #: and the counter's bits for each counter value
         self.fused: tuple[tuple[str, float, float, int, int, float, float], ...] | None = None
-        #: the fused walk unrolled for values all present and in range (_compile_pack)
-        self.fast_bits: Callable[[SignalValues], int | None] | None = None
+        #: the fused walk unrolled for values all present and in range, counter and
+        #: CRC included (_compile_pack): (values, counter) -> payload or None
+        self.fast_data: Callable[[SignalValues, int], bytearray | None] | None = None
         self.base = 0
         self.counter_bits: tuple[int, ...] = ()
         self.length = spec.message.length
@@ -367,7 +419,24 @@ class _TxMessage:
                 self.counter_bits = tuple(
                     _raw_bits(placement[COUNTER_SIGNAL], c) for c in range(COUNTER_MODULO)
                 )
-            self.fast_bits = _compile_pack(self.fused, self.base)
+            self.fast_data = self._compile_fast(placement)
+
+    def _compile_fast(
+        self, placement: Mapping[str, tuple[int, int, int, float, float]]
+    ) -> Callable[[SignalValues, int], bytearray | None] | None:
+        assert self.fused is not None
+        counter_start = None
+        if self.has_e2e:
+            start, _, _, scale, offset = placement[COUNTER_SIGNAL]
+            if (scale, offset) != (1, 0):  # the raw counter is not the value: the walk
+                return None
+            counter_start = start
+        crc = None
+        if self.e2e.crc8 is not None:
+            crc_byte = self.e2e.crc_byte
+            covered = tuple(i for i in range(self.length) if i != crc_byte)
+            crc = (crc_byte, covered, self.e2e.data_id_state)
+        return _compile_pack(self.fused, self.base, self.length, counter_start, crc)
 
 
 def _placement(field: tuple[int, int, int, float, float]) -> tuple[int, int, float, float]:
@@ -438,25 +507,19 @@ class Packer:
             tx = self._tx[name]
         except KeyError:
             raise EncodeError(f"unknown message {name!r}") from None
-        fast_bits = tx.fast_bits
-        if fast_bits is not None:
+        fast_data = tx.fast_data
+        if fast_data is not None:
+            counters = self._counters
+            counter = (counters.get(name, -1) + 1) % COUNTER_MODULO if tx.has_e2e else 0
             try:
-                acc = fast_bits(signals)
+                data = fast_data(signals, counter)
             except KeyError:  # a missing signal: the checked walk names it
-                acc = None
-            if acc is not None:
+                data = None
+            if data is not None:
                 if tx.has_e2e:
-                    counters = self._counters
-                    counter = (counters.get(name, -1) + 1) % COUNTER_MODULO
                     counters[name] = counter
-                    data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
-                    e2e = tx.e2e
-                    if e2e.profile is _CRC8:
-                        data[e2e.crc_byte] = e2e.crc8(data)
-                    else:
-                        e2e.seal(tx.frame_id, data)
-                else:
-                    data = bytearray(acc.to_bytes(tx.length, "little"))
+                    if tx.e2e.crc8 is None:  # J1939 TSC1 checksum over the whole frame
+                        tx.e2e.seal(tx.frame_id, data)
                 return extended_frame(tx.frame_id, data)
         fused = tx.fused
         if fused is not None:
@@ -536,12 +599,26 @@ def extended_frame(frame_id: int, data: bytearray) -> can.Message:
 
 
 class _RxMessage:
-    __slots__ = ("allowed", "bits", "e2e", "has_e2e", "length", "message", "name", "ranges")
+    __slots__ = (
+        "allowed",
+        "bits",
+        "decode",
+        "e2e",
+        "has_e2e",
+        "length",
+        "message",
+        "name",
+        "ranges",
+    )
 
     def __init__(self, spec: MessageSpec, allowed: frozenset[int]) -> None:
         self.name = spec.name
         self.message = spec.message
         self.bits = BitLayout(spec.message) if BitLayout.supports(spec.message) else None
+        #: payload of the message's length -> physical values (may raise on garbage)
+        self.decode: Callable[[bytes | bytearray], dict[str, float]] = (
+            self.bits.fast_decode if self.bits is not None else self._cantools_decode
+        )
         self.length = spec.dlc
         self.allowed = allowed
         self.e2e = _E2ELayout(spec)
@@ -552,6 +629,9 @@ class _RxMessage:
             for s in spec.message.signals
             if s.minimum is not None and s.maximum is not None and _can_exceed(s)
         )
+
+    def _cantools_decode(self, data: bytes | bytearray) -> dict[str, float]:
+        return decode_values(self.message, bytes(data))
 
 
 def _can_exceed(signal: Signal) -> bool:
@@ -568,7 +648,6 @@ def _can_exceed(signal: Signal) -> bool:
 
 
 _IGNORED = "ignored"  # a known message this node does not consume
-_CRC8 = E2EProfile.CRC8_SAE_J1850
 _UNKNOWN: tuple[str, None, Reject, None] = ("", None, Reject.UNKNOWN_ID, None)
 #: (message name, its receive data, verdict, rolling-counter key (name, source))
 _Route = tuple[str, "_RxMessage | None", "Reject | str | None", "tuple[str, int] | None"]
@@ -679,8 +758,9 @@ class Parser:
             return None
         if rx.has_e2e:
             e2e = rx.e2e
-            if e2e.profile is _CRC8:
-                intact = data[e2e.crc_byte] == e2e.crc8(data)
+            crc8 = e2e.crc8
+            if crc8 is not None:
+                intact = data[e2e.crc_byte] == crc8(data)
             else:
                 intact = e2e.intact(arbitration_id, data)
             if not intact:
@@ -690,19 +770,14 @@ class Parser:
             last_counter = self._last_counter
             previous = last_counter.get(key)
             last_counter[key] = counter
-            if previous is not None:
-                step = (counter - previous) % COUNTER_MODULO  # e2e.counter_step
-                if step != 1:
-                    if step == 0:
-                        self._reject(name, Reject.COUNTER_REPEATED)
-                    else:  # frames were lost; resynchronised on this one
-                        self._reject(name, Reject.COUNTER_SKIPPED)
-                    return None
+            if previous is not None and (counter - previous) % COUNTER_MODULO != 1:
+                if counter == previous:  # e2e.counter_step 0
+                    self._reject(name, Reject.COUNTER_REPEATED)
+                else:  # frames were lost; resynchronised on this one
+                    self._reject(name, Reject.COUNTER_SKIPPED)
+                return None
         try:
-            if rx.bits is not None:
-                signals = rx.bits.fast_decode(data)
-            else:
-                signals = decode_values(rx.message, bytes(data))
+            signals = rx.decode(data)
         except Exception:  # cantools raises several types on garbage
             self._reject(name, Reject.BAD_DATA)
             return None
@@ -714,7 +789,7 @@ class Parser:
         # MessageHealth.seen (every consumed message is watched), without the call
         self.health._last[name] = now_ms
         self.accepted[name] += 1
-        return Decoded(name, arbitration_id & 0xFF, signals)
+        return _new_tuple(Decoded, (name, arbitration_id & 0xFF, signals))
 
     def valid(self, now_ms: int, names: Iterable[str] | None = None) -> bool:
         """True when every consumed message (or each of ``names``) is alive."""

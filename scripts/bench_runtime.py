@@ -12,7 +12,11 @@ exchange of the same frames measured in the same run.
 
 Run inside an isolated network namespace so no multicast leaves the machine:
 
-    scripts/isolated-net .venv/bin/python scripts/bench_runtime.py [--ticks 5000]
+    scripts/isolated-net .venv/bin/python scripts/bench_runtime.py [--ticks 5000] [--rounds 5]
+
+The machine these figures come from is shared and its speed drifts from minute to
+minute (the same run varies by +-15 %): each comparison is made in interleaved
+rounds and reported as the median over them, with the range.
 """
 
 from __future__ import annotations
@@ -205,9 +209,41 @@ def inproc(ticks: int) -> float:
     return stats["PLANT"].rtf
 
 
+Results = dict[str, dict[str, float]]
+
+
+def _interleaved(rounds: int, ticks: int, clock: str) -> list[tuple[Results, Results]]:
+    """``rounds`` pairs (bare, runtime), run back to back in alternating order (bare
+    first in even rounds), so that a drift of the shared machine's speed during the
+    measurement weighs on both alike."""
+    pairs = []
+    for r in range(rounds):
+        order = ("bare", "runtime") if r % 2 == 0 else ("runtime", "bare")
+        got = {kind: _three_processes(kind, ticks, clock) for kind in order}
+        pairs.append((got["bare"], got["runtime"]))
+        print(f"  round {r + 1}/{rounds} ({clock}) done", file=sys.stderr, flush=True)
+    return pairs
+
+
+def _spread(values: list[float], fmt: str = "{:.2f}") -> str:
+    """Median and range of the rounds' values."""
+    if len(values) == 1:
+        return fmt.format(values[0])
+    return (
+        f"{fmt.format(statistics.median(values))} "
+        f"({fmt.format(min(values))}-{fmt.format(max(values))})"
+    )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--ticks", type=int, default=5000)
+    parser.add_argument("--ticks", type=int, default=5000, help="ticks per measurement")
+    parser.add_argument(
+        "--rounds",
+        type=int,
+        default=5,
+        help="interleaved bare/runtime rounds; the figures are their median (range)",
+    )
     parser.add_argument("--child", nargs=6, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -215,6 +251,8 @@ def main() -> int:
         func = bare_role if kind == "bare" else runtime_role
         print(json.dumps(func(role, int(ticks), group, int(port), clock)))
         return 0
+    if args.ticks < 100 or args.rounds < 1:
+        parser.error("--ticks must be at least 100 and --rounds at least 1")
     contract = database.load()
     frames_per_s = sum(
         1000 // s.cycle_ms for s in contract.messages.values() if s.name not in SIM_MESSAGES
@@ -224,39 +262,51 @@ def main() -> int:
         f"Python {platform.python_version()}, python-can {can.__version__}"
     )
     print(f"schedule: {frames_per_s} vehicle frames per simulated second, + SIM_SYNC/SIM_ACK")
-    print(f"ticks per measurement: {args.ticks}")
+    print(f"ticks per measurement: {args.ticks}, rounds: {args.rounds} (median (min-max))")
     print(f"load average (1/5/15 min) at start: {_load()}")
     print()
-    rtf_inproc = inproc(args.ticks)
-    print(f"inproc (3 nodes, 1 process)        rtf {rtf_inproc:6.2f}x real time")
-    bare = _three_processes("bare", args.ticks, "lockstep")
-    real = _three_processes("runtime", args.ticks, "lockstep")
-    ratio = real["plant"]["rtf"] / bare["plant"]["rtf"]
-    print(f"udp lockstep, bare python-can      rtf {bare['plant']['rtf']:6.2f}x")
+    rtf_inproc = [inproc(args.ticks) for _ in range(args.rounds)]
+    print(f"inproc (3 nodes, 1 process)        rtf {_spread(rtf_inproc)}x real time")
+    lockstep = _interleaved(args.rounds, args.ticks, "lockstep")
+    bare_rtf = [b["plant"]["rtf"] for b, _ in lockstep]
+    real_rtf = [r["plant"]["rtf"] for _, r in lockstep]
+    ratios = [100 * r / b for b, r in zip(bare_rtf, real_rtf, strict=True)]
+    print(f"udp lockstep, bare python-can      rtf {_spread(bare_rtf)}x")
+    print(f"udp lockstep, runtime              rtf {_spread(real_rtf)}x")
     print(
-        f"udp lockstep, runtime              rtf {real['plant']['rtf']:6.2f}x "
-        f"({100 * ratio:.0f} % of bare)"
+        f"  runtime / bare, per round: {', '.join(f'{x:.0f}' for x in ratios)} %; "
+        f"median {statistics.median(ratios):.0f} % (target >= 80 %)"
     )
-    for label, result in (("bare", bare), ("runtime", real)):
-        cpu = {r: result[r]["cpu_s"] / args.ticks * 1e6 for r in ROLE_ORDER}
-        print(f"  CPU per tick ({label}): " + ", ".join(f"{r} {v:.0f} us" for r, v in cpu.items()))
+    for label, index in (("bare", 0), ("runtime", 1)):
+        cpu = {
+            r: [pair[index][r]["cpu_s"] / args.ticks * 1e6 for pair in lockstep] for r in ROLE_ORDER
+        }
+        print(
+            f"  CPU per tick ({label}): "
+            + ", ".join(f"{r} {_spread(v, '{:.0f}')} us" for r, v in cpu.items())
+        )
     rt_ticks = min(args.ticks, 5000)
-    bare_rt = _three_processes("bare", rt_ticks, "realtime")
-    real_rt = _three_processes("runtime", rt_ticks, "realtime")
+    realtime = _interleaved(args.rounds, rt_ticks, "realtime")
     print(
-        f"realtime over udp ({rt_ticks} ticks), lateness of tick starts, ms (median / p99 / max):"
+        f"realtime over udp ({rt_ticks} ticks), lateness of tick starts, ms "
+        "(median / p99 / max, each the median over the rounds):"
     )
     for role in ("plant", "tcu", "bench"):
-        b, r = bare_rt[role], real_rt[role]
-        print(
-            f"  {role:5s} bare    {b['late_median_ms']:.3f} / {b['late_p99_ms']:.3f} / "
-            f"{b['late_max_ms']:.3f}"
-        )
-        print(
-            f"  {role:5s} runtime {r['late_median_ms']:.3f} / {r['late_p99_ms']:.3f} / "
-            f"{r['late_max_ms']:.3f}   deadline misses (>0.5 ms) "
-            f"{int(r['deadline_misses'])}"
-        )
+        for label, index in (("bare", 0), ("runtime", 1)):
+            figures = [
+                statistics.median(pair[index][role][key] for pair in realtime)
+                for key in ("late_median_ms", "late_p99_ms", "late_max_ms")
+            ]
+            line = f"  {role:5s} {label:7s} " + " / ".join(f"{x:.3f}" for x in figures)
+            if index:
+                misses = statistics.median(pair[1][role]["deadline_misses"] for pair in realtime)
+                p99s = [pair[1][role]["late_p99_ms"] for pair in realtime]
+                bare_p99s = [pair[0][role]["late_p99_ms"] for pair in realtime]
+                line += (
+                    f"   deadline misses (>0.5 ms) {misses:.0f}; p99 per round runtime/bare "
+                    + ", ".join(f"{r:.2f}/{b:.2f}" for r, b in zip(p99s, bare_p99s, strict=True))
+                )
+            print(line)
     print(f"load average (1/5/15 min) at end: {_load()}")
     return 0
 

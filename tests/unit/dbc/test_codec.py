@@ -258,7 +258,10 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     assert bytes(layout.encode(physical)) == expected
     assert layout.decode(expected) == physical
     assert layout.fast_decode is not layout.decode  # the unrolled decoder is in use
-    assert layout.fast_decode(expected) == physical
+    fast = layout.fast_decode(expected)
+    assert fast == physical
+    # the same numbers of the same types (an int stays an int, a float a float)
+    assert {k: type(v) for k, v in fast.items()} == {k: type(v) for k, v in physical.items()}
 
 
 def _generic_packer(node: str, walk: bool = False) -> Packer:
@@ -266,7 +269,7 @@ def _generic_packer(node: str, walk: bool = False) -> Packer:
     (``walk``) the checked fused walk without its unrolled common case."""
     packer = Packer(CONTRACT, node)
     for tx in packer._tx.values():
-        tx.fast_bits = None
+        tx.fast_data = None
         if not walk:
             tx.fused = None
     return packer
@@ -280,7 +283,7 @@ def test_fused_pack_matches_the_generic_path(name: str, data: st.DataObject) -> 
     spec = CONTRACT.message(name)
     node = spec.senders[0]
     fast, walk, generic = Packer(CONTRACT, node), _generic_packer(node, True), _generic_packer(node)
-    assert fast._tx[name].fast_bits is not None
+    assert fast._tx[name].fast_data is not None
     for _ in range(3):
         values = {}
         for s in spec.message.signals:
