@@ -50,6 +50,8 @@ def stats_json(stats: RuntimeStats) -> dict[str, object]:
         "overruns": stats.overruns,
         "deadline_misses": stats.deadline_misses,
         "lateness_ms": stats.lateness_summary(),
+        "gc_collections": stats.gc_collections,
+        "gc_max_ms": round(stats.gc_max_s * 1e3, 3),
         "interrupted": stats.interrupted,
         "end_state": stats.end_state,
     }
@@ -63,7 +65,9 @@ def _report(prog: str, stats: RuntimeStats, path: str | None) -> None:
         sys.stderr.write(
             f"{prog}: realtime {stats.ticks} ticks, lateness median {late.get('median_ms', 0):.3f}"
             f" / p99 {late.get('p99_ms', 0):.3f} / max {late.get('max_ms', 0):.3f} ms, "
-            f"overruns {stats.overruns}, deadline misses {stats.deadline_misses}\n"
+            f"overruns {stats.overruns}, deadline misses {stats.deadline_misses}, "
+            f"{stats.gc_collections} garbage collections in the slack "
+            f"(longest {stats.gc_max_s * 1e3:.3f} ms)\n"
         )
 
 

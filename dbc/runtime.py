@@ -39,6 +39,7 @@ for tick ``k`` arrive while the participant is still at ``k - 1``).
 from __future__ import annotations
 
 import enum
+import gc
 import math
 import signal
 import statistics
@@ -61,6 +62,12 @@ JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up inclu
 JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
 WATCHDOG_S = 0.2  # s: a waiting participant consults its watchdog at least this often
 SYNC_RESEND_S = 0.25  # s without every awaited SIM_ACK before SIM_SYNC(k) is said again
+#: realtime: a cyclic garbage collection starts only with at least this much of the
+#: tick left after the node's work (a young-generation pass here: tens of us to a
+#: few hundred with three processes on two cores); started by the allocator in the
+#: middle of a read or a step it could make the next tick start late
+GC_SLACK_S = 0.0004
+GC_OVERDUE_FACTOR = 10  # x gc's threshold: then collected even without the slack
 MASTER_NODE = "PLANT"  # DBC node that sends SIM_SYNC
 
 
@@ -221,6 +228,9 @@ class RuntimeStats:
     overruns: int = 0  # realtime: a tick started after the next one was due
     sync_resends: int = 0  # lockstep master: SIM_SYNC said again (a frame was lost)
     deadline_misses: int = 0  # realtime: a tick late by more than the budget
+    #: realtime with managed garbage collection: collections run in a tick's slack
+    gc_collections: int = 0
+    gc_max_s: float = 0.0  # the longest of them
     interrupted: bool = False
     end_state: str = "finished"
 
@@ -887,6 +897,12 @@ class RealtimeLoop:
         before the tick is due (reading one must not make the tick late).
     :param deadline_budget_s: a tick starting later than this counts as a
         deadline miss.
+    :param manage_gc: run Python's cyclic garbage collector only in the slack
+        of a tick (at least :data:`GC_SLACK_S` before the next one is due), as
+        often as its own thresholds would, instead of wherever an allocation
+        trips it (openpilot's realtime processes switch it off altogether).
+        Objects alive at the start are frozen (never traversed again); the
+        collector's state is restored when the loop ends.
     """
 
     def __init__(
@@ -902,8 +918,12 @@ class RealtimeLoop:
         clock: Callable[[], float] = time.perf_counter,
         sleep: Callable[[float], None] = time.sleep,
         drain_guard_s: float = 0.0001,
+        manage_gc: bool = True,
+        collect: Callable[[int], int] = gc.collect,
     ) -> None:
         self.bus = bus
+        self.manage_gc = manage_gc
+        self._collect = collect
         self.node = node
         self.period_ms = period_ms
         self.spin_s = spin_s
@@ -940,6 +960,41 @@ class RealtimeLoop:
 
     def run(self, max_ticks: int | None = None) -> RuntimeStats:
         """Run until the node finishes, ``max_ticks`` or a stop signal."""
+        managed = self.manage_gc and gc.isenabled()
+        if managed:
+            gc.collect()
+            gc.freeze()  # the node's set-up (contract, tables) is never traversed again
+            gc.disable()
+        try:
+            return self._run(max_ticks, managed)
+        finally:
+            if managed:
+                gc.unfreeze()
+                gc.enable()
+
+    def _collect_in_slack(self, next_due: float) -> None:
+        """One generation's collection if its threshold is passed (the oldest due
+        generation first, as gc does) and the tick has :data:`GC_SLACK_S` left; a
+        generation ten times over its threshold is collected without slack (an
+        overloaded node must not grow its garbage without bound)."""
+        counts, thresholds = gc.get_count(), gc.get_threshold()
+        generation = next(
+            (g for g in (2, 1, 0) if thresholds[g] and counts[g] > thresholds[g]), None
+        )
+        if generation is None:
+            return
+        overdue = counts[generation] > GC_OVERDUE_FACTOR * thresholds[generation]
+        if not overdue and next_due - self.clock() < GC_SLACK_S:
+            return
+        started = self.clock()
+        self._collect(generation)
+        took = self.clock() - started
+        stats = self.stats
+        stats.gc_collections += 1
+        if took > stats.gc_max_s:
+            stats.gc_max_s = took
+
+    def _run(self, max_ticks: int | None, managed: bool) -> RuntimeStats:
         wall0, cpu0 = time.perf_counter(), time.process_time()
         clock, sleep, stats, stop, node, send = (
             self.clock,
@@ -980,6 +1035,8 @@ class RealtimeLoop:
                         self.on_tick(tick)
                 stats.ticks += 1
                 tick += 1
+                if managed:
+                    self._collect_in_slack(start + tick * TICK_S)
                 if node.finished:
                     break
             if stop:

@@ -136,3 +136,121 @@ def test_frames_queued_while_waiting_are_read_in_the_spin_window(
     else:
         assert node.heard_at[0] > due_1
     assert max(stats.lateness_s) < 5e-6
+
+
+class _Cycle:
+    """An object that refers to itself: freed only by the cyclic collector (one
+    tracked object: slots, no instance dict)."""
+
+    __slots__ = ("__weakref__", "me")
+
+    def __init__(self) -> None:
+        self.me = self
+
+
+class Garbage(CanNode):
+    """Makes reference cycles (only the cyclic collector frees them) and records
+    whether the collector was switched on while it stepped."""
+
+    def __init__(self, clock: FakeClock, busy_s: float = 0.0) -> None:
+        super().__init__(CONTRACT, ["TCU"], [])
+        self.clock = clock
+        self.busy_s = busy_s
+        self.gc_enabled_in_step: set[bool] = set()
+        self.cycles: list[object] = []
+
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        pass
+
+    def step(self, tick: int) -> list[can.Message]:
+        import gc
+        import weakref
+
+        self.gc_enabled_in_step.add(gc.isenabled())
+        for _ in range(100):  # 100 cycles a tick: gen 0's threshold (700) every few ticks
+            self.cycles.append(weakref.ref(_Cycle()))
+        self.clock.now += self.busy_s
+        return []
+
+
+def _collector(clock: FakeClock, calls: list[tuple[int, float]]):  # type: ignore[no-untyped-def]
+    import gc
+
+    def collect(generation: int) -> int:
+        calls.append((generation, clock.now))
+        return gc.collect(generation)
+
+    return collect
+
+
+def test_garbage_is_collected_in_the_slack_only(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    import gc
+
+    from dbc.runtime import GC_SLACK_S
+
+    assert gc.isenabled()
+    clock = FakeClock()
+    node = Garbage(clock)
+    calls: list[tuple[int, float]] = []
+    loop = RealtimeLoop(
+        buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, collect=_collector(clock, calls)
+    )
+    start = clock.now
+    stats = loop.run(200)
+    assert node.gc_enabled_in_step == {False}  # the allocator never starts one
+    assert gc.isenabled()  # and the collector is back on afterwards
+    assert stats.gc_collections == len(calls) > 0
+    assert {g for g, _ in calls} >= {0, 1}
+    for _, at in calls:  # every one started with the slack left before the next tick
+        ticks_done = (at - start) // 0.001
+        next_due = start + (ticks_done + 1) * 0.001
+        assert next_due - at >= GC_SLACK_S - 2e-6
+    # what the collections freed: all but the cycles of the last few ticks
+    alive = sum(ref() is not None for ref in node.cycles)
+    assert alive < 0.1 * len(node.cycles)
+    assert max(stats.lateness_s) < 5e-6
+
+
+def test_without_slack_collection_waits_until_overdue(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    """A node whose work leaves no slack still has its garbage collected, once a
+    generation is ten times over its threshold (memory stays bounded)."""
+    import gc
+
+    from dbc.runtime import GC_OVERDUE_FACTOR
+
+    clock = FakeClock()
+    node = Garbage(clock, busy_s=0.0009)  # 0.9 ms of work in every 1 ms tick
+    calls: list[tuple[int, float]] = []
+    loop = RealtimeLoop(
+        buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, collect=_collector(clock, calls)
+    )
+    stats = loop.run(300)
+    assert stats.gc_collections == len(calls) > 0
+    # at most 250 tracked objects a tick (100 cycles, their weakrefs, the loop's own):
+    # overdue after 28 ticks or more, where gc's own threshold trips every 3-4 ticks
+    threshold0 = gc.get_threshold()[0]
+    assert len(calls) <= 300 / (GC_OVERDUE_FACTOR * threshold0 / 250) + 1
+    alive = sum(ref() is not None for ref in node.cycles)
+    assert alive <= GC_OVERDUE_FACTOR * threshold0 + 200
+
+
+def test_gc_left_alone_when_asked(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    import gc
+
+    clock = FakeClock()
+    node = Garbage(clock)
+    calls: list[tuple[int, float]] = []
+    loop = RealtimeLoop(
+        buses[0],
+        node,
+        CONTRACT,
+        clock=clock,
+        sleep=clock.sleep,
+        manage_gc=False,
+        collect=_collector(clock, calls),
+    )
+    stats = loop.run(50)
+    assert node.gc_enabled_in_step == {True} and gc.isenabled()
+    assert calls == [] and stats.gc_collections == 0
