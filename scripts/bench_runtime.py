@@ -275,7 +275,8 @@ def main() -> int:
     print(f"udp lockstep, runtime              rtf {_spread(real_rtf)}x")
     print(
         f"  runtime / bare, per round: {', '.join(f'{x:.0f}' for x in ratios)} %; "
-        f"median {statistics.median(ratios):.0f} % (target >= 80 %)"
+        f"median {statistics.median(ratios):.0f} % (target >= 80 %; "
+        f"{sum(x >= 80 for x in ratios)} of {len(ratios)} rounds reach it)"
     )
     for label, index in (("bare", 0), ("runtime", 1)):
         cpu = {
@@ -307,6 +308,15 @@ def main() -> int:
                     + ", ".join(f"{r:.2f}/{b:.2f}" for r, b in zip(p99s, bare_p99s, strict=True))
                 )
             print(line)
+    within = [
+        pair[1][role]["late_p99_ms"] <= 1.1 * pair[0][role]["late_p99_ms"]
+        for pair in realtime
+        for role in ROLE_ORDER
+    ]
+    print(
+        f"  p99 within bare + 10 %: {sum(within)} of {len(within)} (node, round) pairs "
+        "(target: all)"
+    )
     print(f"load average (1/5/15 min) at end: {_load()}")
     return 0
 
