@@ -88,7 +88,8 @@ class BitLayout:
             )
             for s in message.signals
         )
-        #: :meth:`decode` as straight-line code for this layout (same values)
+        #: :meth:`decode` as straight-line code for this layout (same values, for
+        #: data of exactly the message's length: shorter raises IndexError)
         self.fast_decode: Callable[[bytes | bytearray], dict[str, float]] = (
             _compile_decode(self.fields) or self.decode
         )
@@ -317,7 +318,8 @@ class _E2ELayout:
         self.crc_byte = self.checksum_byte = self.checksum_shift = 0
         #: CRC-8 SAE J1850 of the data ID and the payload around the CRC byte: what
         #: :func:`dbc.e2e.message_crc` gives, as straight-line code for this layout
-        #: (the hot path of every pack and parse); ``None`` without a CRC
+        #: (the hot path of every pack and parse; payloads of the message's length
+        #: only); ``None`` without a CRC
         self.crc8: Callable[[bytes | bytearray], int] | None = None
         if spec.e2e is E2EProfile.NONE:
             return
@@ -427,9 +429,9 @@ class _TxMessage:
         assert self.fused is not None
         counter_start = None
         if self.has_e2e:
-            start, _, _, scale, offset = placement[COUNTER_SIGNAL]
-            if (scale, offset) != (1, 0):  # the raw counter is not the value: the walk
-                return None
+            start, mask, _, scale, offset = placement[COUNTER_SIGNAL]
+            if (scale, offset, mask) != (1, 0, COUNTER_MODULO - 1):
+                return None  # the raw counter is not the 4-bit value: the checked walk
             counter_start = start
         crc = None
         if self.e2e.crc8 is not None:

@@ -62,10 +62,10 @@ JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up inclu
 JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
 WATCHDOG_S = 0.2  # s: a waiting participant consults its watchdog at least this often
 SYNC_RESEND_S = 0.25  # s without every awaited SIM_ACK before SIM_SYNC(k) is said again
-#: realtime: a cyclic garbage collection starts only with at least this much of the
-#: tick left after the node's work (a young-generation pass here: tens of us to a
-#: few hundred with three processes on two cores); started by the allocator in the
-#: middle of a read or a step it could make the next tick start late
+#: realtime: a cyclic garbage collection starts after the node's work only with at
+#: least this much of the tick left (a young-generation pass: tens of us, a few
+#: hundred with three processes on two cores; a full one can take longer); started
+#: by the allocator in the middle of a read or a step it could make the next tick late
 GC_SLACK_S = 0.0004
 GC_OVERDUE_FACTOR = 10  # x gc's threshold: then collected even without the slack
 MASTER_NODE = "PLANT"  # DBC node that sends SIM_SYNC
@@ -897,12 +897,17 @@ class RealtimeLoop:
         before the tick is due (reading one must not make the tick late).
     :param deadline_budget_s: a tick starting later than this counts as a
         deadline miss.
-    :param manage_gc: run Python's cyclic garbage collector only in the slack
-        of a tick (at least :data:`GC_SLACK_S` before the next one is due), as
-        often as its own thresholds would, instead of wherever an allocation
-        trips it (openpilot's realtime processes switch it off altogether).
-        Objects alive at the start are frozen (never traversed again); the
-        collector's state is restored when the loop ends.
+    :param manage_gc: run Python's cyclic garbage collector after a tick's work
+        when at least :data:`GC_SLACK_S` is left before the next tick, at gc's
+        own thresholds (not CPython's extra rule that holds a full collection
+        back until a quarter of the long-lived objects are new), instead of
+        wherever an allocation trips it (openpilot's realtime processes switch
+        it off altogether); without the slack, only a generation
+        :data:`GC_OVERDUE_FACTOR` times over its threshold is collected, and that
+        can make the next tick late. Objects alive at the start are frozen (never
+        traversed again) unless the caller froze them already; automatic
+        collection is switched on again when the loop ends. A loop started while
+        gc is off (e.g. inside another managed loop) leaves gc alone.
     """
 
     def __init__(
@@ -961,30 +966,32 @@ class RealtimeLoop:
     def run(self, max_ticks: int | None = None) -> RuntimeStats:
         """Run until the node finishes, ``max_ticks`` or a stop signal."""
         managed = self.manage_gc and gc.isenabled()
-        if managed:
-            gc.collect()
-            gc.freeze()  # the node's set-up (contract, tables) is never traversed again
-            gc.disable()
+        freeze = managed and gc.get_freeze_count() == 0  # not undoing a caller's freeze
         try:
+            if managed:
+                gc.collect()
+                if freeze:  # the node's set-up (contract, tables) is never traversed again
+                    gc.freeze()
+                gc.disable()
             return self._run(max_ticks, managed)
         finally:
-            if managed:
+            if freeze:
                 gc.unfreeze()
+            if managed:
                 gc.enable()
 
     def _collect_in_slack(self, next_due: float) -> None:
-        """One generation's collection if its threshold is passed (the oldest due
-        generation first, as gc does) and the tick has :data:`GC_SLACK_S` left; a
-        generation ten times over its threshold is collected without slack (an
-        overloaded node must not grow its garbage without bound)."""
+        """Collect the oldest generation over its threshold (as gc picks it), if the
+        tick has :data:`GC_SLACK_S` left; without the slack only a generation
+        :data:`GC_OVERDUE_FACTOR` times over its threshold (an overloaded node must
+        not grow its garbage without bound)."""
         counts, thresholds = gc.get_count(), gc.get_threshold()
+        factor = 1 if next_due - self.clock() >= GC_SLACK_S else GC_OVERDUE_FACTOR
         generation = next(
-            (g for g in (2, 1, 0) if thresholds[g] and counts[g] > thresholds[g]), None
+            (g for g in (2, 1, 0) if thresholds[g] and counts[g] > factor * thresholds[g]),
+            None,
         )
         if generation is None:
-            return
-        overdue = counts[generation] > GC_OVERDUE_FACTOR * thresholds[generation]
-        if not overdue and next_due - self.clock() < GC_SLACK_S:
             return
         started = self.clock()
         self._collect(generation)

@@ -152,12 +152,15 @@ class Garbage(CanNode):
     """Makes reference cycles (only the cyclic collector frees them) and records
     whether the collector was switched on while it stepped."""
 
-    def __init__(self, clock: FakeClock, busy_s: float = 0.0) -> None:
+    def __init__(self, clock: FakeClock, busy_s: float = 0.0, busy_odd_s: float | None = None):
         super().__init__(CONTRACT, ["TCU"], [])
         self.clock = clock
         self.busy_s = busy_s
+        #: work on odd ticks, if it differs from even ones
+        self.busy_odd_s = busy_s if busy_odd_s is None else busy_odd_s
         self.gc_enabled_in_step: set[bool] = set()
         self.cycles: list[object] = []
+        self.peak_young = 0  # the most gen-0 objects seen at the start of a step
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         pass
@@ -167,9 +170,10 @@ class Garbage(CanNode):
         import weakref
 
         self.gc_enabled_in_step.add(gc.isenabled())
+        self.peak_young = max(self.peak_young, gc.get_count()[0])
         for _ in range(100):  # 100 cycles a tick: gen 0's threshold (700) every few ticks
             self.cycles.append(weakref.ref(_Cycle()))
-        self.clock.now += self.busy_s
+        self.clock.now += self.busy_odd_s if tick % 2 else self.busy_s
         return []
 
 
@@ -184,27 +188,29 @@ def _collector(clock: FakeClock, calls: list[tuple[int, float]]):  # type: ignor
 
 
 def test_garbage_is_collected_in_the_slack_only(buses: tuple[can.BusABC, can.BusABC]) -> None:
+    """Even ticks leave no slack (0.9 ms of work), odd ones plenty: every collection
+    follows an odd tick, and the garbage is freed all the same."""
     import gc
 
     from dbc.runtime import GC_SLACK_S
 
     assert gc.isenabled()
     clock = FakeClock()
-    node = Garbage(clock)
+    node = Garbage(clock, busy_s=0.0009, busy_odd_s=0.0)
     calls: list[tuple[int, float]] = []
     loop = RealtimeLoop(
         buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, collect=_collector(clock, calls)
     )
     start = clock.now
-    stats = loop.run(200)
+    stats = loop.run(400)
     assert node.gc_enabled_in_step == {False}  # the allocator never starts one
     assert gc.isenabled()  # and the collector is back on afterwards
     assert stats.gc_collections == len(calls) > 0
     assert {g for g, _ in calls} >= {0, 1}
     for _, at in calls:  # every one started with the slack left before the next tick
-        ticks_done = (at - start) // 0.001
-        next_due = start + (ticks_done + 1) * 0.001
-        assert next_due - at >= GC_SLACK_S - 2e-6
+        tick = int((at - start) // 0.001)
+        assert tick % 2 == 1  # after an odd tick's work (even ticks: no slack)
+        assert start + (tick + 1) * 0.001 - at >= GC_SLACK_S - 2e-6
     # what the collections freed: all but the cycles of the last few ticks
     alive = sum(ref() is not None for ref in node.cycles)
     assert alive < 0.1 * len(node.cycles)
@@ -214,8 +220,9 @@ def test_garbage_is_collected_in_the_slack_only(buses: tuple[can.BusABC, can.Bus
 def test_without_slack_collection_waits_until_overdue(
     buses: tuple[can.BusABC, can.BusABC],
 ) -> None:
-    """A node whose work leaves no slack still has its garbage collected, once a
-    generation is ten times over its threshold (memory stays bounded)."""
+    """A node whose work never leaves slack still has its garbage collected, once a
+    generation is ten times over its threshold: the young generation stays bounded
+    however long it runs, and the older generations take their turn."""
     import gc
 
     from dbc.runtime import GC_OVERDUE_FACTOR
@@ -226,14 +233,17 @@ def test_without_slack_collection_waits_until_overdue(
     loop = RealtimeLoop(
         buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, collect=_collector(clock, calls)
     )
-    stats = loop.run(300)
+    stats = loop.run(4000)
     assert stats.gc_collections == len(calls) > 0
-    # at most 250 tracked objects a tick (100 cycles, their weakrefs, the loop's own):
-    # overdue after 28 ticks or more, where gc's own threshold trips every 3-4 ticks
     threshold0 = gc.get_threshold()[0]
-    assert len(calls) <= 300 / (GC_OVERDUE_FACTOR * threshold0 / 250) + 1
+    # at most 250 tracked objects a tick (100 cycles, their weakrefs, the loop's own)
+    assert node.peak_young <= GC_OVERDUE_FACTOR * threshold0 + 250
+    # overdue after 28 ticks or more, where gc's own threshold trips every 3-4 ticks
+    assert len(calls) <= 4000 / (GC_OVERDUE_FACTOR * threshold0 / 250) + 1
+    # generation 1 after 10 x 10 young collections (about 3500 ticks here)
+    assert {g for g, _ in calls} == {0, 1}
     alive = sum(ref() is not None for ref in node.cycles)
-    assert alive <= GC_OVERDUE_FACTOR * threshold0 + 200
+    assert alive <= GC_OVERDUE_FACTOR * threshold0 + 250
 
 
 def test_gc_left_alone_when_asked(buses: tuple[can.BusABC, can.BusABC]) -> None:
