@@ -305,6 +305,7 @@ class _E2ELayout:
         "counter_shift",
         "crc8",
         "crc_byte",
+        "crc_covered",
         "data_id",
         "data_id_state",
         "profile",
@@ -321,20 +322,19 @@ class _E2ELayout:
         #: (the hot path of every pack and parse; payloads of the message's length
         #: only); ``None`` without a CRC
         self.crc8: Callable[[bytes | bytearray], int] | None = None
+        #: the payload bytes the CRC covers, in order (all but the CRC byte)
+        self.crc_covered: tuple[int, ...] = ()
         if spec.e2e is E2EProfile.NONE:
             return
         counter = spec.message.get_signal_by_name(COUNTER_SIGNAL)
         self.counter_byte, self.counter_shift = divmod(counter.start, 8)
         if spec.e2e is E2EProfile.CRC8_SAE_J1850:
             self.crc_byte = spec.message.get_signal_by_name(CRC_SIGNAL).start // 8
-            covered = [i for i in range(spec.message.length) if i != self.crc_byte]
-            self.crc8 = _compile_crc8(covered, self.data_id_state)
+            self.crc_covered = tuple(i for i in range(spec.message.length) if i != self.crc_byte)
+            self.crc8 = _compile_crc8(self.crc_covered, self.data_id_state)
         else:
             checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
             self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
-
-    def read_counter(self, data: bytes | bytearray) -> int:
-        return (data[self.counter_byte] >> self.counter_shift) & 0x0F
 
     def seal(self, arbitration_id: int, data: bytearray) -> None:
         """Write the checksum or CRC into ``data`` (counter already set)."""
@@ -435,9 +435,7 @@ class _TxMessage:
             counter_start = start
         crc = None
         if self.e2e.crc8 is not None:
-            crc_byte = self.e2e.crc_byte
-            covered = tuple(i for i in range(self.length) if i != crc_byte)
-            crc = (crc_byte, covered, self.e2e.data_id_state)
+            crc = (self.e2e.crc_byte, self.e2e.crc_covered, self.e2e.data_id_state)
         return _compile_pack(self.fused, self.base, self.length, counter_start, crc)
 
 
