@@ -3,19 +3,38 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from dbc import database
+from tqdm import tqdm
+
+from bench import identify, scenarios
+from bench.export import export_log
+from bench.report import build_markdown, write_report
+from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
+from bench.run import (
+    RunError,
+    RunSpec,
+    TcuLaunch,
+    Transport,
+    bus_config,
+    choose_endpoint,
+    probe_bus,
+    run_one,
+)
+from dbc import busload, database
+from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
+from dbc.runtime import StopFlag
+from tcu import tune_imsr, tune_pid
+from tcu.node import AVAILABLE_STRATEGIES
 
 
 def _cmd_busload(args: argparse.Namespace) -> int:
-    from dbc import busload
-
     contract = database.load()
     print(busload.format_table(busload.worst_case_load(contract.db)))
     if args.log is not None:
@@ -38,90 +57,120 @@ def _parse_sets(items: list[str]) -> dict[str, str]:
     return out
 
 
+def _strategies(chosen: list[str] | None) -> list[str]:
+    """The ``--strategy`` flags in the order given, each once; ``all`` is every one."""
+    wanted = list(AVAILABLE_STRATEGIES) if not chosen or "all" in chosen else chosen
+    return list(dict.fromkeys(wanted))
+
+
+def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
+    """Every run of ``bench run``, checked before anything starts or is written; all
+    on one bus endpoint (chosen once, so outside tools can follow the whole job).
+
+    :raises ValueError, RunError: one line naming what is wrong.
+    """
+    overrides = _parse_sets(args.set)
+    names = scenarios.expand(args.scenario or ["bench"])
+    transport = Transport(args.transport)
+    channel, port = choose_endpoint(transport, args.channel, args.port, args.attach)
+    return [
+        RunSpec(
+            scenario_name=name,
+            scenario=scenarios.build(name, overrides),
+            tcu=TcuLaunch(strategy),
+            out_dir=out,
+            transport=transport,
+            clock=Clock(args.clock),
+            channel=channel,
+            port=port,
+            attach=args.attach,
+            overrides=overrides,
+            lockstep_timeout_s=args.lockstep_timeout,
+            join_timeout_s=args.join_timeout,
+            miss_budget=args.miss_budget,
+        )
+        for name in names
+        for strategy in _strategies(args.strategy)
+    ]
+
+
+def _output_folder(out: str | None) -> Path:
+    """``--out``, or a new ``runs/<timestamp>`` (``runs/latest`` points at it).
+
+    :raises OutputError: the folder cannot be made or written to.
+    """
+    if out is not None:
+        return prepare_folder(Path(out))
+    folder = new_run_folder(Path("runs"), time.strftime("%Y%m%d-%H%M%S"))
+    latest = folder.parent / "latest"
+    try:
+        tmp = folder.parent / f".latest.{folder.name}"
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(folder.name)
+        tmp.replace(latest)  # atomic: a reader sees the old or the new run, never none
+    except OSError as exc:
+        raise OutputError(f"cannot point {latest} at {folder.name}: {exc.strerror}") from None
+    return folder
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     """The main job: scenarios x strategies, logs, metrics.json, report."""
-    from tqdm import tqdm
-
-    from bench import scenarios
-    from bench.report import build_markdown, write_report
-    from bench.run import RunError, run_one
-    from dbc.runtime import StopFlag
-    from tcu.node import AVAILABLE_STRATEGIES
-
     try:
-        overrides = _parse_sets(args.set)
-        names = scenarios.expand(args.scenario or ["bench"])
-        for name in names:  # every setting checked before the first run starts
-            scenarios.build(name, overrides)
-    except (ValueError, scenarios.ScenarioError) as exc:
+        specs = _run_specs(args, Path(args.out or "runs"))
+    except (ValueError, RunError) as exc:  # ScenarioError is a ValueError
         print(f"bench run: {exc}", file=sys.stderr)
         return 2
-    chosen = args.strategy or ["all"]
-    wanted = list(AVAILABLE_STRATEGIES) if "all" in chosen else chosen
-    strategies = list(dict.fromkeys(wanted))  # in the order given, each once
-    missing = [s for s in strategies if s not in AVAILABLE_STRATEGIES]
-    if missing:
-        print(
-            f"bench run: strategy {missing[0]} is not built yet; available: "
-            f"{', '.join(AVAILABLE_STRATEGIES)}",
-            file=sys.stderr,
-        )
-        return 2
-    out = Path(args.out) if args.out else Path("runs") / time.strftime("%Y%m%d-%H%M%S")
-    out.mkdir(parents=True, exist_ok=True)
-    if not args.out:
-        latest = out.parent / "latest"
-        if latest.is_symlink() or latest.exists():
-            latest.unlink()
-        latest.symlink_to(out.name)
+    if specs[0].transport is not Transport.INPROC:
+        try:
+            probe_bus(specs[0])
+        except BusLayerError as exc:
+            print(f"bench run: {exc}", file=sys.stderr)
+            return 1
+        print(f"bench run: bus {bus_config(specs[0]).describe()}", file=sys.stderr)
+    try:
+        out = _output_folder(args.out)
+    except OutputError as exc:
+        print(f"bench run: {exc}", file=sys.stderr)
+        return 1
+    specs = [dataclasses.replace(spec, out_dir=out) for spec in specs]
     stop = StopFlag().install()
     metrics: dict[str, object] = {"version": 1, "runs": []}
     runs: list[dict[str, object]] = metrics["runs"]  # type: ignore[assignment]
     status = 0
-    jobs = [(name, strategy) for name in names for strategy in strategies]
     try:
         with tqdm(
-            jobs,
+            specs,
             desc="bench run",
             unit="run",
             file=sys.stderr,
             disable=not sys.stderr.isatty() and not args.progress,
         ) as bar:
-            for name, strategy in bar:
+            for spec in bar:
                 if stop:
                     break
-                bar.set_postfix_str(f"{name} {strategy}")
-                scenario = scenarios.build(name, overrides)
+                bar.set_postfix_str(f"{spec.scenario_name} {spec.tcu.label}")
                 try:
-                    result = run_one(
-                        name,
-                        scenario,
-                        strategy,
-                        args.transport,
-                        args.clock,
-                        out,
-                        overrides,
-                        channel=args.channel,
-                        stop=stop,
-                        attach=args.attach,
-                        port=args.port,
-                        lockstep_timeout_s=args.lockstep_timeout,
-                        join_timeout_s=args.join_timeout,
-                        miss_budget=args.miss_budget,
-                    )
+                    result = run_one(spec, stop=stop)
                 except RunError as exc:
-                    print(f"bench run: {name} {strategy}: {exc}", file=sys.stderr)
+                    print(f"bench run: {spec.label}: {exc}", file=sys.stderr)
                     status = 1
                     break
                 runs.append(result.as_json())
-                (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+                write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
                 if result.error:
-                    print(f"bench run: {name} {strategy}: {result.error}", file=sys.stderr)
+                    print(f"bench run: {spec.label}: {result.error}", file=sys.stderr)
                     status = 1
                     break
+    except OutputError as exc:
+        print(f"bench run: {exc}", file=sys.stderr)
+        return 1
     finally:
         stop.restore()
-        (out / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    try:
+        write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
+    except OutputError as exc:
+        print(f"bench run: {exc}", file=sys.stderr)
+        return 1
     try:
         report = write_report(out, plots=not args.no_plots)
     except (OSError, ValueError, KeyError) as exc:  # the metrics are written already
@@ -213,42 +262,57 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="show the progress bar even when stderr is not a terminal",
     )
+    run.set_defaults(handler=_cmd_run)
     busload = sub.add_parser(
         "busload", help="worst-case bus load from the DBC, measured load from a log"
     )
     busload.add_argument("log", nargs="?", type=Path, help="a log readable by can.LogReader")
+    busload.set_defaults(handler=_cmd_busload)
     export = sub.add_parser("log-export", help="write a run log as candump .log and .asc")
     export.add_argument("log", type=Path, help="a log readable by can.LogReader (.blf)")
     export.add_argument("--out", type=Path, help="folder (default: beside the log)")
+    export.set_defaults(handler=_cmd_log_export)
     report = sub.add_parser("report", help="rebuild report.md and plots from a run folder")
     report.add_argument("dir", type=Path)
     report.add_argument("--no-plots", action="store_true")
-    # listed here for `bench --help`; main() hands their options to their own parsers
-    sub.add_parser(
+    report.set_defaults(handler=_cmd_report)
+    # these two hand every option to their own parsers (their --help lists them)
+    tune = sub.add_parser(
         "tune",
+        add_help=False,
         help="[pid|eso|all] [--check ...]: evolutionary tuning (differential_evolution, "
         "one budget) of the pid gains and the imsr ESO gains",
     )
-    sub.add_parser(
+    tune.set_defaults(delegate=_cmd_tune)
+    ident = sub.add_parser(
         "identify",
+        add_help=False,
         help="excitation experiment over the bus -> subspace predictor file for imsr "
         "(bench identify --help)",
     )
+    ident.set_defaults(delegate=identify.main)
     return parser
 
 
-def _delegated(argv: Sequence[str]) -> int | None:
-    """``bench identify ...`` and ``bench tune [pid|eso|all] ...`` hand their options to
-    their own parsers (argparse's REMAINDER does not take options that start the rest)."""
-    if not argv or argv[0] not in ("identify", "tune"):
-        return None
-    rest = list(argv[1:])
-    if argv[0] == "identify":
-        from bench import identify
+def _cmd_log_export(args: argparse.Namespace) -> int:
+    if not args.log.exists():
+        print(f"bench log-export: no such log {args.log}", file=sys.stderr)
+        return 2
+    for path in export_log(args.log, args.out):
+        print(path)
+    return 0
 
-        return identify.main(rest)
-    from tcu import tune_imsr, tune_pid
 
+def _cmd_report(args: argparse.Namespace) -> int:
+    if not (args.dir / "metrics.json").exists():
+        print(f"bench report: no metrics.json in {args.dir}", file=sys.stderr)
+        return 2
+    print(write_report(args.dir, plots=not args.no_plots))
+    return 0
+
+
+def _cmd_tune(rest: list[str]) -> int:
+    """``bench tune [pid|eso|all] ...``: the pid tuner, the ESO tuner, or both."""
     what = rest.pop(0) if rest and rest[0] in ("pid", "eso", "all") else "all"
     status = 0
     if what in ("pid", "all"):
@@ -259,42 +323,22 @@ def _delegated(argv: Sequence[str]) -> int | None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    given = list(sys.argv[1:] if argv is None else argv)
-    delegated = _delegated(given)
-    if delegated is not None:
-        return delegated
     parser = build_parser()
-    args = parser.parse_args(given)
+    args, rest = parser.parse_known_args(list(sys.argv[1:] if argv is None else argv))
+    delegate: Callable[[list[str]], int] | None = getattr(args, "delegate", None)
+    if delegate is not None:
+        return delegate(rest)
+    if rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    handler: Callable[[argparse.Namespace], int] | None = getattr(args, "handler", None)
+    if handler is None:
+        parser.print_help()
+        return 2
     try:
-        if args.command == "busload":
-            return _cmd_busload(args)
-        if args.command is None:
-            parser.print_help()
-            return 2
-        if args.command == "run":
-            return _cmd_run(args)
-        if args.command == "log-export":
-            from bench.export import export_log
-
-            if not args.log.exists():
-                print(f"bench log-export: no such log {args.log}", file=sys.stderr)
-                return 2
-            for path in export_log(args.log, args.out):
-                print(path)
-            return 0
-        if args.command == "report":
-            from bench.report import write_report
-
-            if not (args.dir / "metrics.json").exists():
-                print(f"bench report: no metrics.json in {args.dir}", file=sys.stderr)
-                return 2
-            print(write_report(args.dir, plots=not args.no_plots))
-            return 0
+        return handler(args)
     except BusLayerError as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2
-    print(f"bench {args.command}: not built yet (see the open issues)", file=sys.stderr)
-    return 2
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.logread import read_log
-from bench.run import CLOCKS, TRANSPORTS, RunError, TcuLaunch, run_one
+from bench.run import RunError, RunSpec, TcuLaunch, Transport, run_one
 from bench.scenarios import (
     MODE_HYBRID,
     RUN_END,
@@ -46,6 +46,7 @@ from bench.scenarios import (
     Settings,
 )
 from dbc import database
+from dbc.cli_common import CLOCKS, Clock
 from dbc.errors import BusLayerError
 from plant_node.node import BusInputs, commands_from_bus
 from tcu.excitation import EXPERIMENTS, ExcitationCore, OperatingPoint
@@ -157,8 +158,9 @@ def run_experiments(out_dir: Path, transport: str, clock: str, duration_s: float
         launch = TcuLaunch("none", excite=name, excite_seed=seed + i,
                            excite_duration_s=duration_s)
         wall0 = time.perf_counter()
-        result = run_one(f"identify-{name}", scenario, launch, transport, clock, out_dir, {},
-                         channel=channel)
+        spec = RunSpec(f"identify-{name}", scenario, launch, out_dir,
+                       transport=Transport(transport), clock=Clock(clock), channel=channel)
+        result = run_one(spec)
         if result.error is not None or not result.valid:
             raise RunError(f"identify {name}: {result.error or 'run not valid'}")
         sys.stderr.write(f"identify {name}: {result.sim_time_s:.1f} s simulated over "
@@ -214,7 +216,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="where the experiment's logs go (default runs/identify-<time>)")
     ap.add_argument("--from-logs", type=Path, default=None, metavar="DIR",
                     help="identify from the logs of an earlier experiment, run nothing")
-    ap.add_argument("--transport", choices=TRANSPORTS, default="inproc")
+    ap.add_argument("--transport", choices=[t.value for t in Transport], default="inproc")
     ap.add_argument("--clock", choices=CLOCKS, default="lockstep",
                     help="lockstep (deterministic) or realtime (a HIL bench)")
     ap.add_argument("--channel", default=None, help="bus channel (udp group, vcan0, can0)")

@@ -13,6 +13,8 @@ computed from that log only, after the run (also after an interrupted one).
 
 from __future__ import annotations
 
+import dataclasses
+import enum
 import json
 import sys
 import time
@@ -29,9 +31,11 @@ from bench.processes import ChildSet
 from bench.recorder import Recorder
 from bench.scenarios import Pickup, Scenario
 from dbc import database
+from dbc.cli_common import Clock
 from dbc.errors import BusLayerError, LockstepError
 from dbc.runtime import (
     JOIN_TIMEOUT_S,
+    LOCKSTEP_TIMEOUT_S,
     LockstepParticipant,
     RealtimeLoop,
     RuntimeStats,
@@ -39,16 +43,26 @@ from dbc.runtime import (
     run_inproc,
 )
 from dbc.transport import (
+    DEFAULT_SOCKETCAN_CHANNEL,
     DEFAULT_UDP_GROUP,
     DEFAULT_UDP_PORT,
+    BusConfig,
     open_bus,
     private_udp_endpoint,
     resolve,
 )
+from plant_node.config import PlantConfig
+from plant_node.node import PlantNode
+from tcu.excitation import ExcitationCore
 from tcu.node import TcuNode
 
-TRANSPORTS = ("inproc", "udp", "socketcan")
-CLOCKS = ("lockstep", "realtime")
+
+class Transport(enum.StrEnum):
+    """Where the run's nodes meet."""
+
+    INPROC = "inproc"  # the three nodes in this process, frames handed over directly
+    UDP = "udp"  # tcu and plant-node as child processes on python-can's udp_multicast
+    SOCKETCAN = "socketcan"  # child processes on a SocketCAN channel (vcan0, can0)
 
 
 class RunError(Exception):
@@ -88,10 +102,86 @@ class TcuLaunch:
         """The TCU node for an in-process run."""
         core = None
         if self.excite is not None:
-            from tcu.excitation import ExcitationCore
-
             core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed)
         return TcuNode(contract, self.strategy, core=core)
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run: a scenario with one TCU launch, on one transport and clock.
+
+    Checked once here; :func:`run_one` carries it out.
+
+    :param scenario_name: the name the log, the stats and metrics.json use.
+    :param scenario: the built scenario (settings applied).
+    :param tcu: the TCU's strategy or identification mode.
+    :param out_dir: the run folder (``logs/`` goes under it).
+    :param transport: where the nodes meet.
+    :param clock: lockstep (deterministic) or realtime (wall clock).
+    :param channel: udp multicast group or SocketCAN channel (``None``: the default).
+    :param port: udp_multicast port.
+    :param attach: spawn nothing; the TCU and the plant already run on the bus.
+    :param overrides: the scenario settings given by the user, as recorded in the run.
+    :param lockstep_timeout_s: wall time a lockstep node may stay silent, s.
+    :param join_timeout_s: wall time for every node to start and join, s.
+    :param miss_budget: realtime deadline misses (all nodes) a valid run may have.
+    """
+
+    scenario_name: str
+    scenario: Scenario
+    tcu: TcuLaunch
+    out_dir: Path
+    transport: Transport = Transport.INPROC
+    clock: Clock = Clock.LOCKSTEP
+    channel: str | None = None
+    port: int | None = None
+    attach: bool = False
+    overrides: Mapping[str, object] = field(default_factory=dict)
+    lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S
+    join_timeout_s: float = JOIN_TIMEOUT_S
+    miss_budget: int = 0
+
+    def __post_init__(self) -> None:
+        if self.transport is Transport.INPROC:
+            if self.attach:
+                raise RunError("--attach needs a bus: --transport udp or socketcan")
+            if self.clock is not Clock.LOCKSTEP:
+                raise RunError("the inproc transport runs in lockstep only")
+
+    def with_endpoint(self) -> RunSpec:
+        """This run with its bus endpoint chosen (:func:`choose_endpoint`); the same
+        run when it has one.
+
+        :raises RunError: ``--channel``/``--port`` given where there is no bus.
+        """
+        channel, port = choose_endpoint(self.transport, self.channel, self.port, self.attach)
+        if (channel, port) == (self.channel, self.port):
+            return self
+        return dataclasses.replace(self, channel=channel, port=port)
+
+    @property
+    def label(self) -> str:
+        """``<scenario>-<strategy>``: the name of the run's log and stats folder."""
+        return f"{self.scenario_name}-{self.tcu.label}"
+
+    @property
+    def log_path(self) -> Path:
+        return self.out_dir / "logs" / f"{self.label}.blf"
+
+
+@dataclass(frozen=True)
+class DriverOutcome:
+    """What the clock driver and the nodes report of a finished run.
+
+    :param stats: the bench's (over processes) or the plant's (inproc) driver figures.
+    :param timeouts: message time-outs the TCU counted; ``None`` when the nodes ran in
+        other processes that did not report it.
+    :param deadline_misses: realtime deadline misses of every node.
+    """
+
+    stats: RuntimeStats
+    timeouts: int | None = None
+    deadline_misses: int = 0
 
 
 @dataclass
@@ -103,12 +193,12 @@ class RunResult:
     transport: str
     clock: str
     seed: int
-    overrides: dict[str, str]
+    overrides: dict[str, object]
     sim_time_s: float
     wall_time_s: float
     frames: int
     e2e_errors: int
-    timeouts: int
+    timeouts: int | None
     deadline_misses: int
     valid: bool
     shifts: list[dict[str, object]] = field(default_factory=list)
@@ -150,75 +240,34 @@ def _node_argv(program: str, args: list[str]) -> list[str]:
 
 
 def run_one(
-    scenario_name: str,
-    scenario: Scenario,
-    strategy: str | TcuLaunch,
-    transport: str,
-    clock: str,
-    out_dir: Path,
-    overrides: Mapping[str, str],
-    channel: str | None = None,
+    spec: RunSpec,
     stop: StopFlag | None = None,
     on_tick: Callable[[int], None] | None = None,
-    lockstep_timeout_s: float = 2.0,
-    join_timeout_s: float = JOIN_TIMEOUT_S,
-    attach: bool = False,
-    port: int | None = None,
-    miss_budget: int = 0,
 ) -> RunResult:
-    """Run one scenario with one strategy; write its log; compute its metrics.
+    """Carry out ``spec``: the nodes on its transport and clock, its log, its metrics.
 
-    A realtime run whose deadline misses (all nodes) exceed ``miss_budget`` is
-    marked invalid. ``strategy`` names the TCU's strategy, or says how to start it
-    (:class:`TcuLaunch`).
+    A realtime run whose deadline misses (all nodes) exceed ``spec.miss_budget`` is
+    marked invalid.
 
+    :param stop: set by SIGINT/SIGTERM: the run ends early, its log and metrics kept.
+    :param on_tick: called with the bench's tick (progress).
     :raises RunError: a node died or went silent, or the bus could not be opened.
     """
-    from plant_node.config import PlantConfig
-    from plant_node.node import PlantNode
-
-    launch = strategy if isinstance(strategy, TcuLaunch) else TcuLaunch(strategy)
-    strategy = launch.label
+    spec = spec.with_endpoint()
     contract = database.load()
     stop = stop if stop is not None else StopFlag()
-    log_path = out_dir / "logs" / f"{scenario_name}-{strategy}.blf"
-    recorder = Recorder(log_path, contract, realtime=clock == "realtime")
-    bench = BenchNode(contract, scenario, recorder, wait_for_nodes=clock == "realtime")
-    plant_settings = scenario.plant_settings()
+    log_path = spec.log_path
+    realtime = spec.clock is Clock.REALTIME
+    recorder = Recorder(log_path, contract, realtime=realtime)
+    bench = BenchNode(contract, spec.scenario, recorder, wait_for_nodes=realtime)
     wall0 = time.perf_counter()
     error: str | None = None
-    stats: RuntimeStats | None = None
-    timeouts = deadline_misses = 0
+    outcome: DriverOutcome | None = None
     try:
-        if transport == "inproc":
-            if attach:
-                raise RunError("--attach needs a bus: --transport udp or socketcan")
-            if clock != "lockstep":
-                raise RunError("the inproc transport runs in lockstep only")
-            plant = PlantNode(contract, config=PlantConfig.from_overrides(plant_settings))
-            tcu = launch.node(contract)
-            all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
-            stats = all_stats["PLANT"]
-            timeouts = sum(tcu.parser.health.timeouts.values())
+        if spec.transport is Transport.INPROC:
+            outcome = _run_inproc(contract, spec, bench, stop)
         else:
-            stats, timeouts, deadline_misses = _run_processes(
-                contract,
-                scenario,
-                launch,
-                transport,
-                clock,
-                channel,
-                out_dir,
-                scenario_name,
-                bench,
-                plant_settings,
-                stop,
-                on_tick,
-                lockstep_timeout_s,
-                attach,
-                port,
-                join_timeout_s,
-            )
+            outcome = _run_processes(contract, spec, bench, stop, on_tick)
     except (BusLayerError, LockstepError) as exc:
         error = str(exc)
     finally:
@@ -230,106 +279,140 @@ def run_one(
     trace = analysis.daq_trace(log)
     shift_list = [s.as_json() for s in analysis.shifts(log, contract, trace)]
     actuator = None
-    if isinstance(scenario, Pickup):
+    if isinstance(spec.scenario, Pickup):
         tracking = analysis.actuator_tracking(log, Pickup.REFERENCE_RATE_RAD_S)
         actuator = tracking.as_json() if tracking is not None else None
-    e2e = sum(log.rejected.values())
+    stats = outcome.stats if outcome is not None else None
     sim_time = (stats.ticks if stats else bench.last_tick + 1) / 1000.0
     interrupted = bool(stop) or (stats.interrupted if stats else False)
-    result = RunResult(
-        scenario=scenario_name,
-        strategy=strategy,
-        transport=transport,
-        clock=clock,
-        seed=scenario.settings.seed,
-        overrides=dict(overrides),
+    deadline_misses = outcome.deadline_misses if outcome is not None else 0
+    return RunResult(
+        scenario=spec.scenario_name,
+        strategy=spec.tcu.label,
+        transport=spec.transport.value,
+        clock=spec.clock.value,
+        seed=spec.scenario.settings.seed,
+        overrides=dict(spec.overrides),
         sim_time_s=sim_time,
         wall_time_s=wall,
         frames=log.frames,
-        e2e_errors=e2e,
-        timeouts=timeouts,
+        e2e_errors=sum(log.rejected.values()),
+        timeouts=outcome.timeouts if outcome is not None else None,
         deadline_misses=deadline_misses,
-        valid=error is None and not interrupted and deadline_misses <= miss_budget,
+        valid=error is None and not interrupted and deadline_misses <= spec.miss_budget,
         shifts=shift_list,
         actuator=actuator,
-        log=str(log_path.relative_to(out_dir)),
+        log=str(log_path.relative_to(spec.out_dir)),
         interrupted=interrupted,
         error=error,
     )
-    return result
+
+
+def _run_inproc(
+    contract: database.Contract, spec: RunSpec, bench: BenchNode, stop: StopFlag
+) -> DriverOutcome:
+    """Plant, TCU and bench in this process, in lockstep order."""
+    plant = PlantNode(contract, config=PlantConfig.from_overrides(spec.scenario.plant_settings()))
+    tcu = spec.tcu.node(contract)
+    all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
+    return DriverOutcome(all_stats["PLANT"], timeouts=sum(tcu.parser.health.timeouts.values()))
+
+
+def choose_endpoint(
+    transport: Transport, channel: str | None, port: int | None, attach: bool
+) -> tuple[str | None, int | None]:
+    """The bus endpoint of a ``bench run``: what the user gave, else a private udp group
+    and port (so parallel runs never hear each other; ``--attach`` joins python-can's
+    default group instead, where the nodes already run), else the transport's default.
+
+    :raises RunError: ``--channel``/``--port`` given where there is no bus (inproc).
+    """
+    if transport is Transport.INPROC:
+        if channel is not None or port is not None:
+            raise RunError("--channel and --port need a bus: --transport udp or socketcan")
+        return None, None
+    if transport is Transport.SOCKETCAN:
+        if port is not None:
+            raise RunError("--port is for --transport udp; socketcan takes --channel only")
+        return channel or DEFAULT_SOCKETCAN_CHANNEL, None
+    if channel is None and port is None and not attach:
+        return private_udp_endpoint()
+    return channel or DEFAULT_UDP_GROUP, port or DEFAULT_UDP_PORT
+
+
+def bus_config(spec: RunSpec) -> BusConfig:
+    """The python-can configuration of the run's bus.
+
+    :raises RunError: the run is in process (it has no bus).
+    """
+    if spec.transport is Transport.INPROC:
+        raise RunError("an inproc run has no bus")
+    if spec.transport is Transport.UDP:
+        group = spec.channel or DEFAULT_UDP_GROUP
+        return resolve("udp_multicast", group, {"port": spec.port or DEFAULT_UDP_PORT})
+    return resolve("socketcan", spec.channel or DEFAULT_SOCKETCAN_CHANNEL)
+
+
+def probe_bus(spec: RunSpec) -> None:
+    """Open the run's bus and close it again, sending nothing: a bus that cannot be
+    opened stops ``bench run`` before any file is written.
+
+    :raises TransportError: one line with the reason and the fix.
+    """
+    if spec.transport is not Transport.INPROC:
+        open_bus(bus_config(spec)).shutdown()
+
+
+def _bus_flags(config: BusConfig) -> list[str]:
+    """The children's ``--interface/--channel/--port`` for the run's bus."""
+    flags = ["--interface", config.interface, "--channel", config.channel]
+    if "port" in config.options:
+        flags += ["--port", str(config.options["port"])]
+    return flags
 
 
 def _run_processes(
     contract: database.Contract,
-    scenario: Scenario,
-    launch: TcuLaunch,
-    transport: str,
-    clock: str,
-    channel: str | None,
-    out_dir: Path,
-    scenario_name: str,
+    spec: RunSpec,
     bench: BenchNode,
-    plant_settings: Mapping[str, str],
     stop: StopFlag,
     on_tick: Callable[[int], None] | None,
-    lockstep_timeout_s: float,
-    attach: bool = False,
-    port: int | None = None,
-    join_timeout_s: float = JOIN_TIMEOUT_S,
-) -> tuple[RuntimeStats, int, int]:
-    if transport == "udp" and attach:
-        group = channel or DEFAULT_UDP_GROUP
-        port = port or DEFAULT_UDP_PORT
-        bus_args = []
-        config = resolve("udp_multicast", group, {"port": port})
-    elif transport == "udp":
-        group, port = private_udp_endpoint()
-        bus_args = ["--interface", "udp_multicast", "--channel", group, "--port", str(port)]
-        config = resolve("udp_multicast", group, {"port": port})
-    else:
-        chan = channel or "vcan0"
-        bus_args = ["--interface", "socketcan", "--channel", chan]
-        config = resolve("socketcan", chan)
+) -> DriverOutcome:
+    """``tcu`` and ``plant-node`` as child processes (or already running, ``attach``);
+    the bench takes part from this process."""
+    config = bus_config(spec)
     common = [
-        *bus_args,
+        *_bus_flags(config),
         "--clock",
-        clock,
+        spec.clock.value,
         "--lockstep-timeout",
-        f"{lockstep_timeout_s:g}",
+        f"{spec.lockstep_timeout_s:g}",
         "--join-timeout",
-        f"{join_timeout_s:g}",
+        f"{spec.join_timeout_s:g}",
     ]
-    stats_dir = out_dir / "logs" / f"{scenario_name}-{launch.label}"
+    stats_dir = spec.out_dir / "logs" / spec.label
+    plant_settings = spec.scenario.plant_settings()
     sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
     bus = open_bus(config)  # before the children start: the bench hears everything
     children = ChildSet(stats_dir)
     try:
-        if attach:  # the TCU and the plant (or the real bench) are already on the bus
-            return _run_attached(contract, bus, bench, clock, stop, on_tick, lockstep_timeout_s)
-        children.spawn(
-            "tcu",
-            _node_argv(
-                "tcu",
-                [*launch.argv(), *common, "--stats-file", str(stats_dir / "tcu.json")],
-            ),
-        )
-        children.spawn(
-            "plant-node",
-            _node_argv(
-                "plant-node", [*sets, *common, "--stats-file", str(stats_dir / "plant-node.json")]
-            ),
-        )
+        if spec.attach:  # the TCU and the plant (or the real bench) are already on the bus
+            return _run_attached(contract, bus, bench, spec, stop, on_tick)
+        tcu_stats = ["--stats-file", str(stats_dir / "tcu.json")]
+        children.spawn("tcu", _node_argv("tcu", [*spec.tcu.argv(), *common, *tcu_stats]))
+        plant_stats = ["--stats-file", str(stats_dir / "plant-node.json")]
+        children.spawn("plant-node", _node_argv("plant-node", [*sets, *common, *plant_stats]))
 
         watchdog = children.death_reason
-        if clock == "realtime":
+        if spec.clock is Clock.REALTIME:
             return _run_realtime(contract, bus, bench, children, stop, watchdog, stats_dir)
         participant = LockstepParticipant(
             contract,
             bus,
             bench,
             bench.period_ms,
-            timeout_s=lockstep_timeout_s,
-            join_timeout_s=join_timeout_s,
+            timeout_s=spec.lockstep_timeout_s,
+            join_timeout_s=spec.join_timeout_s,
             stop=stop,
             on_tick=on_tick,
             watchdog=watchdog,
@@ -338,7 +421,7 @@ def _run_processes(
             stats = participant.run()
             if stop:  # interrupted: the nodes are told to stop, their exit is no error
                 children.stop()
-                return stats, 0, 0
+                return DriverOutcome(stats)
         except LockstepError as exc:
             # a node that died says more than the lockstep time-out it caused
             raise LockstepError(children.death_reason() or str(exc)) from None
@@ -350,7 +433,7 @@ def _run_processes(
     finally:
         children.stop()
         bus.shutdown()
-    return stats, 0, 0
+    return DriverOutcome(stats)
 
 
 def _run_realtime(
@@ -361,7 +444,7 @@ def _run_realtime(
     stop: StopFlag,
     watchdog: Callable[[], str | None],
     stats_dir: Path,
-) -> tuple[RuntimeStats, int, int]:
+) -> DriverOutcome:
     """The bench on the wall clock beside realtime children (HIL-style run)."""
 
     def check(tick: int) -> None:
@@ -384,29 +467,28 @@ def _run_realtime(
         path = stats_dir / f"{name}.json"
         if path.exists():
             misses += int(json.loads(path.read_text()).get("deadline_misses", 0))
-    return stats, 0, misses
+    return DriverOutcome(stats, deadline_misses=misses)
 
 
 def _run_attached(
     contract: database.Contract,
     bus: can.BusABC,
     bench: BenchNode,
-    clock: str,
+    spec: RunSpec,
     stop: StopFlag,
     on_tick: Callable[[int], None] | None,
-    lockstep_timeout_s: float,
-) -> tuple[RuntimeStats, int, int]:
+) -> DriverOutcome:
     """The bench alone on a bus where the other nodes already run (``--attach``)."""
-    if clock == "realtime":
+    if spec.clock is Clock.REALTIME:
         stats = RealtimeLoop(bus, bench, contract, bench.period_ms, stop=stop).run()
-        return stats, 0, stats.deadline_misses
+        return DriverOutcome(stats, deadline_misses=stats.deadline_misses)
     participant = LockstepParticipant(
         contract,
         bus,
         bench,
         bench.period_ms,
-        timeout_s=lockstep_timeout_s,
+        timeout_s=spec.lockstep_timeout_s,
         stop=stop,
         on_tick=on_tick,
     )
-    return participant.run(), 0, 0
+    return DriverOutcome(participant.run())

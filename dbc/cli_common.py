@@ -3,8 +3,17 @@
 from __future__ import annotations
 
 import argparse
+import enum
 
-CLOCKS = ("lockstep", "realtime")
+
+class Clock(enum.StrEnum):
+    """Which clock a node runs on (the node runtime's drivers)."""
+
+    LOCKSTEP = "lockstep"  # the plant is the time master, SIM_SYNC/SIM_ACK (simulation)
+    REALTIME = "realtime"  # each node on the wall clock (HIL)
+
+
+CLOCKS = tuple(c.value for c in Clock)
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from bench import scenarios
-from bench.run import run_one
+from bench.run import RunSpec, TcuLaunch, run_one
 from tcu.node import AVAILABLE_STRATEGIES
 
 pytestmark = pytest.mark.slow
@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("strategy", AVAILABLE_STRATEGIES)
 def test_bench_accel_completes_all_seven_upshifts(strategy: str, tmp_path: Path) -> None:
     scenario = scenarios.build("bench-accel", {})
-    result = run_one("bench-accel", scenario, strategy, "inproc", "lockstep", tmp_path, {})
+    result = run_one(RunSpec("bench-accel", scenario, TcuLaunch(strategy), tmp_path))
     assert result.error is None and result.valid
     done = [(s["from"], s["to"]) for s in result.shifts if s["completed"]]
     assert done == [(g, g + 1) for g in range(1, 8)], result.shifts

@@ -191,12 +191,12 @@ def test_can_player_replays_an_exported_log(udp_endpoint: tuple[str, int], tmp_p
     for frame; the nodes' own parser accepts every one of them."""
     from bench import scenarios
     from bench.export import export_log
-    from bench.run import run_one
+    from bench.run import RunSpec, TcuLaunch, run_one
     from dbc import database
     from dbc.codec import Parser
     from dbc.transport import open_bus, resolve
 
-    run_one("sim1", scenarios.build("sim1", {}), "pid", "inproc", "lockstep", tmp_path, {})
+    run_one(RunSpec("sim1", scenarios.build("sim1", {}), TcuLaunch("pid"), tmp_path))
     blf = tmp_path / "logs" / "sim1-pid.blf"
     (candump, _) = export_log(blf)
     sent = list(can.LogReader(str(candump)))

@@ -369,10 +369,10 @@ def test_sim1_imsr_over_socketcan_gives_the_inproc_metrics(
     assert run["transport"] == "socketcan" and run["valid"], run
 
     from bench import scenarios
-    from bench.run import run_one
+    from bench.run import RunSpec, TcuLaunch, run_one
 
     inproc = run_one(
-        "sim1", scenarios.build("sim1", {}), "imsr", "inproc", "lockstep", tmp_path / "inproc", {}
+        RunSpec("sim1", scenarios.build("sim1", {}), TcuLaunch("imsr"), tmp_path / "inproc")
     ).as_json()
     keep = (
         "sim_time_s",

@@ -13,7 +13,7 @@ from __future__ import annotations
 from functools import cache
 from pathlib import Path
 
-from bench.run import run_one
+from bench.run import RunSpec, TcuLaunch, run_one
 from bench.scenarios import MODE_HYBRID, Settings, SingleShift
 
 
@@ -21,7 +21,7 @@ from bench.scenarios import MODE_HYBRID, Settings, SingleShift
 def _recovery_ms(strategy: str, tmp: str) -> float:
     scenario = SingleShift(Settings(torque_demand_nm=-1200.0), 5, 4, speed_kmh=31.0,
                            engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID)
-    result = run_one("regen-down", scenario, strategy, "inproc", "lockstep", Path(tmp), {})
+    result = run_one(RunSpec("regen-down", scenario, TcuLaunch(strategy), Path(tmp)))
     (shift,) = result.shifts
     assert shift["completed"] and (shift["from"], shift["to"]) == (5, 4), shift
     value = shift["t3_t4_ms"]
