@@ -1,33 +1,78 @@
 """Node runtime: one node code under three clocks (DESIGN.md section 4).
 
-The code is in :mod:`dbc.runtime.lockstep` for now (moved from ``dbc/runtime.py``;
-split by concern in the next commit); its names are re-exported here.
+A node (:class:`Node`) is written once: it is handed every frame it hears
+(:meth:`Node.receive`, with the time in ms) and, on each of its ticks, returns
+the frames to send (:meth:`Node.step`). It never touches a bus or a clock.
+The drivers here decide when those calls happen:
+
+``inproc`` (:func:`run_inproc`)
+    All nodes in one process, single-threaded, frames handed from node to node
+    directly (same bytes, same codec). Order per tick ``k``: the master steps
+    (integrates to ``t_k`` and emits what is due at ``k``), then SIM_SYNC(k);
+    each participant whose period divides ``k`` steps and sends SIM_ACK(k);
+    participants' frames are delivered after every participant has stepped.
+
+``lockstep`` (:class:`LockstepMaster`, :class:`LockstepParticipant`)
+    The same order across processes, enforced with SIM_SYNC/SIM_ACK frames on
+    the bus. The master (the plant) waits for SIM_ACK(k) from every participant
+    whose period divides ``k`` before going on; a participant acts on
+    SIM_SYNC(k) having handled everything received before it. A missing ACK
+    within the lockstep timeout raises :class:`~dbc.errors.LockstepError`
+    naming the silent node. Participants join by sending SIM_ACK (Join) until
+    the first SIM_SYNC.
+
+``realtime`` (:class:`RealtimeLoop`)
+    No SIM frames: each node runs its schedule on the wall clock (sleep, then
+    spin for the last fraction of a millisecond), reads the bus between ticks,
+    and counts late ticks, overruns and deadline misses.
+
+Because a participant's step at ``k`` sees exactly the frames sent before
+SIM_SYNC(k) under every driver, a run's frames are the same under all three
+(per sender; the interleaving of two participants within one tick is not
+defined, as on a real bus).
+
+Time seen by a node: in lockstep and inproc, ``now_ms`` passed to
+:meth:`Node.receive` is the tick of the last SIM_SYNC (the master's frames
+for tick ``k`` arrive while the participant is still at ``k - 1``).
+
+Where each part is (the names the nodes, the bench and the tests use are
+re-exported here):
+
+* :mod:`dbc.runtime.node`: :class:`Node`, :class:`CanNode`, :class:`Schedule`,
+  :data:`TICK_S`;
+* :mod:`dbc.runtime.inproc`: :func:`run_inproc`;
+* :mod:`dbc.runtime.lockstep`: :class:`LockstepMaster`, :class:`LockstepParticipant`;
+* :mod:`dbc.runtime.sim_protocol`: the SIM_SYNC/SIM_ACK frames
+  (:class:`~dbc.runtime.sim_protocol.SimFrames`), the lockstep timings
+  (:data:`LOCKSTEP_TIMEOUT_S`, ...) and :func:`default_participants`; the frames'
+  :class:`~dbc.enums.SimState` and :class:`~dbc.enums.AckKind` are
+  :mod:`dbc.enums`' (the DBC's value tables);
+* :mod:`dbc.runtime.realtime`: :class:`RealtimeLoop`;
+* :mod:`dbc.runtime.gc_policy`: the realtime loop's garbage collection in a
+  tick's slack (:data:`GC_SLACK_S`, :data:`GC_OVERDUE_FACTOR`);
+* :mod:`dbc.runtime.stats`: :class:`RuntimeStats`;
+* :mod:`dbc.runtime.stop_flag`: :class:`StopFlag` (SIGINT/SIGTERM);
+* :mod:`dbc.runtime.bus_io`: the drivers' bus reads (transport errors counted,
+  the process's own frames recognised).
 """
 
-from dbc.runtime.lockstep import (
-    GC_OVERDUE_FACTOR,
-    GC_SLACK_S,
+from dbc.enums import AckKind, SimState
+from dbc.runtime.gc_policy import GC_OVERDUE_FACTOR, GC_SLACK_S
+from dbc.runtime.inproc import run_inproc
+from dbc.runtime.lockstep import LockstepMaster, LockstepParticipant
+from dbc.runtime.node import TICK_S, CanNode, Node, Schedule
+from dbc.runtime.realtime import RealtimeLoop
+from dbc.runtime.sim_protocol import (
     JOIN_RESEND_S,
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
     MASTER_NODE,
     SYNC_RESEND_S,
-    TICK_S,
     WATCHDOG_S,
-    AckKind,
-    CanNode,
-    LockstepMaster,
-    LockstepParticipant,
-    Node,
-    RealtimeLoop,
-    RuntimeStats,
-    Schedule,
-    SimState,
-    StopFlag,
-    _SimFrames,
     default_participants,
-    run_inproc,
 )
+from dbc.runtime.stats import RuntimeStats
+from dbc.runtime.stop_flag import StopFlag
 
 __all__ = [
     "GC_OVERDUE_FACTOR",
@@ -49,7 +94,6 @@ __all__ = [
     "Schedule",
     "SimState",
     "StopFlag",
-    "_SimFrames",
     "default_participants",
     "run_inproc",
 ]

@@ -8,7 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from dbc import database
-from dbc.runtime import AckKind, SimState, _SimFrames
+from dbc.runtime import AckKind, SimState
+from dbc.runtime.sim_protocol import SimFrames
 
 CONTRACT = database.load()
 
@@ -19,7 +20,7 @@ CONTRACT = database.load()
 def test_sim_frames_are_the_packers(
     identity: str, tick: int, state: SimState, kind: AckKind
 ) -> None:
-    sim = _SimFrames(CONTRACT, identity)
+    sim = SimFrames(CONTRACT, identity)
     assert sim._fast
     for fast, packed in (
         (sim.sync(tick, state), sim._pack_sync(tick, state)),
@@ -38,7 +39,7 @@ def test_sim_frames_are_the_packers(
 
 
 def test_unknown_state_and_kind_are_value_errors() -> None:
-    sim = _SimFrames(CONTRACT, "TCU")
+    sim = SimFrames(CONTRACT, "TCU")
     sync = sim.sync(7, SimState.RUN)
     sync.data[4] |= 0x03  # SimState 3: not defined
     with pytest.raises(ValueError):

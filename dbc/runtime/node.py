@@ -1,0 +1,139 @@
+"""What a node is to the runtime: the :class:`Node` interface, the project's
+:class:`CanNode` base (parser, packers, schedule) and the :class:`Schedule` of its
+periodic messages on the 1 ms base tick.
+
+A node never touches a bus or a clock: a driver (:mod:`dbc.runtime.inproc`,
+:mod:`dbc.runtime.lockstep`, :mod:`dbc.runtime.realtime`) hands it the frames it
+hears and asks it for the frames of each tick.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from collections.abc import Collection, Iterable, Mapping, Sequence
+
+import can
+
+from dbc.codec import Decoded, Packer, Parser
+from dbc.database import SIM_MESSAGES, Contract, MessageSpec
+
+TICK_S = 0.001  # s, the base tick of every schedule
+
+
+class Schedule:
+    """Which of a node's messages are due on a tick (``tick % cycle == 0``).
+
+    :param specs: the periodic messages the node sends.
+    """
+
+    def __init__(self, specs: Iterable[MessageSpec]) -> None:
+        self._specs = tuple(s for s in specs if s.cycle_ms > 0)
+        self._cycles = sorted({s.cycle_ms for s in self._specs})
+        self._horizon = math.lcm(*self._cycles) if self._cycles else 1
+        self._table: list[tuple[str, ...]] | None = None
+        if self._horizon <= 10_000:
+            self._table = [self._compute(k) for k in range(self._horizon)]
+
+    def _compute(self, tick: int) -> tuple[str, ...]:
+        return tuple(s.name for s in self._specs if tick % s.cycle_ms == 0)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self._specs)
+
+    def due(self, tick: int) -> tuple[str, ...]:
+        """Names of the messages due at ``tick``, in DBC order."""
+        if self._table is not None:
+            return self._table[tick % self._horizon]
+        return self._compute(tick)
+
+
+class Node(ABC):
+    """A bus node as the runtime sees it.
+
+    :attr identities: DBC node names this process sends as; the first one is
+        the name it takes part in lockstep under.
+    """
+
+    identities: tuple[str, ...]
+
+    @abstractmethod
+    def receive(self, msg: can.Message, now_ms: int) -> None:
+        """Handle one frame heard on the bus (never one this process sent)."""
+
+    @abstractmethod
+    def step(self, tick: int) -> list[can.Message]:
+        """Run tick ``tick`` (ms) and return the frames to send, in order."""
+
+    @property
+    def finished(self) -> bool:
+        """True once the node wants the run to end (the master's decides)."""
+        return False
+
+    def close(self) -> None:  # noqa: B027 - optional hook, does nothing by default
+        """Release what the node holds (logs, files) at the end of a run."""
+
+
+class CanNode(Node):
+    """Base of the project's nodes: a parser, one packer per identity, a schedule.
+
+    Subclasses implement :meth:`on_message` (a decoded, accepted frame) and
+    :meth:`step`.
+
+    :param contract: the bus contract.
+    :param identities: DBC node names this process sends as.
+    :param consumes: messages acted on (others are ignored, own echoes rejected).
+    :param allowed_senders: per consumed message, the nodes allowed to send it.
+    """
+
+    def __init__(
+        self,
+        contract: Contract,
+        identities: Sequence[str],
+        consumes: Iterable[str],
+        allowed_senders: Mapping[str, Collection[str]] | None = None,
+    ) -> None:
+        self.contract = contract
+        self.identities = tuple(identities)
+        self.parser = Parser(
+            contract, consumes, own_nodes=self.identities, allowed_senders=allowed_senders
+        )
+        self.packers = {name: Packer(contract, name) for name in self.identities}
+        sent = [
+            s
+            for name in self.identities
+            for s in contract.sent_by(name)
+            if s.name not in SIM_MESSAGES
+        ]
+        # a message sent by two identities of this process is scheduled once,
+        # by the first identity that lists it
+        unique: dict[str, MessageSpec] = {}
+        for spec in sent:
+            unique.setdefault(spec.name, spec)
+        self.schedule = Schedule(unique.values())
+        self._sender_of = {
+            name: next(i for i in self.identities if i in spec.senders)
+            for name, spec in unique.items()
+        }
+        #: message name -> the pack method of the packer that sends it
+        self._pack_of = {
+            name: self.packers[sender].pack for name, sender in self._sender_of.items()
+        }
+
+    def receive(self, msg: can.Message, now_ms: int) -> None:
+        decoded = self.parser.parse(msg, now_ms)
+        if decoded is not None:
+            self.on_message(decoded, now_ms)
+
+    @abstractmethod
+    def on_message(self, frame: Decoded, now_ms: int) -> None:
+        """Act on an accepted frame."""
+
+    def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
+        """Pack ``name`` as the identity of this process that sends it."""
+        try:
+            pack = self._pack_of[name]
+        except KeyError:  # not scheduled here: as before, the sender lookup fails
+            return self.packers[self._sender_of[name]].pack(name, signals)
+        return pack(name, signals)
