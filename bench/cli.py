@@ -166,13 +166,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return 1
     finally:
         stop.restore()
+    if not runs:  # nothing ran: what the folder held before stays as it was
+        return 130 if stop else status
     try:
         write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
+        report = write_report(out, plots=not args.no_plots)
     except OutputError as exc:
         print(f"bench run: {exc}", file=sys.stderr)
         return 1
-    try:
-        report = write_report(out, plots=not args.no_plots)
     except (OSError, ValueError, KeyError) as exc:  # the metrics are written already
         print(f"bench run: the report failed: {exc!r}", file=sys.stderr)
         report = out / "report.md"

@@ -14,14 +14,10 @@ from bench.recorder import Recorder
 from bench.scenarios import RUN_END, BenchCommand, Observation, Scenario
 from dbc.codec import Decoded
 from dbc.database import Contract
+from dbc.enums import DisengageRequest, InhibitRequest, LoadMotorMode, LockupDisableRequest
 from dbc.runtime import CanNode
 
 CONSUMES = ("ETC2", "TCU_STAT", "EMT_SENS2", "LMC_STAT")
-TC1_NO_INHIBIT = 0  # TransGearShiftInhibitRequest "InhibitDisabled"
-TC1_ALLOW_ENGAGEMENT = 0  # DisengageDrivelineRequest "AllowEngagement"
-TC1_DISENGAGE = 1  # DisengageDrivelineRequest "Disengage"
-TC1_DONT_CARE = 3
-LMC_MODE_ROAD_LOAD = 1
 
 
 class BenchNode(CanNode):
@@ -119,12 +115,12 @@ class BenchNode(CanNode):
             return self.pack(
                 name,
                 {
-                    "TransGearShiftInhibitRequest": TC1_NO_INHIBIT,
-                    "TransTorqueConverterLockupDisableReq": TC1_DONT_CARE,
-                    "DisengageDrivelineRequest": TC1_DISENGAGE
+                    "TransGearShiftInhibitRequest": InhibitRequest.INHIBIT_DISABLED,
+                    "TransTorqueConverterLockupDisableReq": LockupDisableRequest.DONT_CARE,
+                    "DisengageDrivelineRequest": DisengageRequest.DISENGAGE
                     if c.disengage
-                    else TC1_ALLOW_ENGAGEMENT,
-                    "TransReverseGearShiftInhibitRequest": TC1_DONT_CARE,
+                    else DisengageRequest.ALLOW_ENGAGEMENT,
+                    "TransReverseGearShiftInhibitRequest": InhibitRequest.DONT_CARE,
                     "RequestedPercentClutchSlip": 0.0,
                     "TransRequestedGear": c.requested_gear,
                 },
@@ -133,7 +129,7 @@ class BenchNode(CanNode):
             return self.pack(
                 name,
                 {
-                    "LmcMode": LMC_MODE_ROAD_LOAD,
+                    "LmcMode": LoadMotorMode.ROAD_LOAD,
                     "VehicleMass": c.mass_kg,
                     "RoadGrade": c.grade_deg,
                     "ExtraLoadTorque": c.extra_load_nm,

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import can
 
+from bench.files import OutputError
+
 from dbc.database import Contract
 
 
@@ -33,9 +35,12 @@ class Recorder:
     """
 
     def __init__(self, path: Path, contract: Contract, realtime: bool = False) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
-        self._writer = can.Logger(str(path))
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._writer = can.Logger(str(path))
+        except OSError as exc:
+            raise OutputError(f"cannot write the log {path}: {exc.strerror or exc}") from None
         participants = contract.message("SIM_ACK").senders
         self._participant_addresses = frozenset(contract.node_address[n] for n in participants)
         self.realtime = realtime
@@ -60,11 +65,28 @@ class Recorder:
             channel=0,
             check=False,
         )
-        self._writer.on_message_received(copy)
+        try:
+            self._writer.on_message_received(copy)
+        except OSError as exc:  # a log with a hole would lie: the run stops
+            self._abandon()
+            raise OutputError(f"cannot write the log {self.path}: {exc.strerror or exc}") from None
         self.frames += 1
 
     def close(self) -> None:
         """Flush and close the log (idempotent)."""
         if not self.closed:
             self.closed = True
+            try:
+                self._writer.stop()
+            except OSError as exc:
+                raise OutputError(
+                    f"cannot write the log {self.path}: {exc.strerror or exc}"
+                ) from None
+
+    def _abandon(self) -> None:
+        """Close the writer after a failed write, without raising again."""
+        self.closed = True
+        try:
             self._writer.stop()
+        except OSError:
+            pass

@@ -25,6 +25,7 @@ from pathlib import Path
 import can
 
 from bench import analysis
+from bench.files import OutputError
 from bench.logread import read_log
 from bench.node import BenchNode
 from bench.processes import ChildSet
@@ -258,20 +259,26 @@ def run_one(
     stop = stop if stop is not None else StopFlag()
     log_path = spec.log_path
     realtime = spec.clock is Clock.REALTIME
-    recorder = Recorder(log_path, contract, realtime=realtime)
+    try:
+        recorder = Recorder(log_path, contract, realtime=realtime)
+    except OutputError as exc:
+        raise RunError(str(exc)) from None
     bench = BenchNode(contract, spec.scenario, recorder, wait_for_nodes=realtime)
     wall0 = time.perf_counter()
     error: str | None = None
     outcome: DriverOutcome | None = None
     try:
-        if spec.transport is Transport.INPROC:
-            outcome = _run_inproc(contract, spec, bench, stop)
-        else:
-            outcome = _run_processes(contract, spec, bench, stop, on_tick)
-    except (BusLayerError, LockstepError) as exc:
-        error = str(exc)
-    finally:
-        bench.close()
+        try:
+            if spec.transport is Transport.INPROC:
+                outcome = _run_inproc(contract, spec, bench, stop)
+            else:
+                outcome = _run_processes(contract, spec, bench, stop, on_tick)
+        except (BusLayerError, LockstepError) as exc:
+            error = str(exc)
+        finally:
+            bench.close()
+    except OutputError as exc:  # the log cannot be written: no metrics from half a log
+        raise RunError(str(exc)) from None
     wall = time.perf_counter() - wall0
     if error is not None and not log_path.exists():
         raise RunError(error)
