@@ -14,8 +14,8 @@ from tqdm import tqdm
 
 from bench import identify, scenarios
 from bench.export import export_log
-from bench.report import build_markdown, write_report
 from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
+from bench.report import build_markdown, write_report
 from bench.run import (
     RunError,
     RunSpec,

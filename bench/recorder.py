@@ -23,7 +23,6 @@ from pathlib import Path
 import can
 
 from bench.files import OutputError
-
 from dbc.database import Contract
 
 
