@@ -1,0 +1,142 @@
+"""The verdict of a run: valid or not, and every reason why not.
+
+A run is valid only when nothing a test engineer would distrust happened in it
+(docs/design.md section 8): no consumed frame was dropped for its length,
+checksum, counter, data or range at any node; no message timed out; the TCU
+never entered its safe state; every shift completed; no node saw a frame under
+its own source address that it did not send; a realtime run stayed within its
+deadline-miss budget; the run ran to its end without an error. Frames of
+unknown ids and frames from senders a node does not accept are counted, not
+invalidating: a shared bus has other nodes.
+
+Everything here is a pure function of the run's figures as ``metrics.json``
+carries them, so ``bench report`` and a reader of the file reach the same
+verdict.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+#: rejection kinds (dbc.codec.Reject values) that mean a node dropped a frame it
+#: needed: the run's control loops ran on less than the bus carried
+INVALIDATING_REJECTS = (
+    "wrong_dlc",
+    "bad_checksum",
+    "counter_repeated",
+    "counter_skipped",
+    "bad_data",
+    "out_of_range",
+)
+#: counted and reported, not invalidating (a shared bus carries other nodes' traffic)
+COUNTED_REJECTS = ("unknown_id", "foreign_source", "not_data_frame")
+
+
+@dataclass(frozen=True)
+class NodeBus:
+    """One node's own account of the bus (its ``bus`` entry in metrics.json).
+
+    :param rejected: frames dropped, by kind (``dbc.codec.Reject`` values).
+    :param timeouts: alive -> timed-out transitions, by message.
+    :param safe_state_entries: times the node entered its safe state (the TCU).
+    :param address_conflicts: frames under the node's own source address that it
+        did not send; ``None`` where the node does not count them.
+    """
+
+    rejected: Mapping[str, int] = field(default_factory=dict)
+    timeouts: Mapping[str, int] = field(default_factory=dict)
+    safe_state_entries: int = 0
+    address_conflicts: int | None = None
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, object]) -> NodeBus:
+        def counts(key: str) -> dict[str, int]:
+            value = data.get(key, {})
+            if not isinstance(value, Mapping):
+                raise ValueError(f"bus.{key} is not an object")
+            return {str(k): int(v) for k, v in value.items()}
+
+        conflicts = data.get("address_conflicts")
+        entries = data.get("safe_state_entries", 0)
+        return cls(
+            rejected=counts("rejected"),
+            timeouts=counts("timeouts"),
+            safe_state_entries=int(entries) if isinstance(entries, int) else 0,
+            address_conflicts=int(conflicts) if isinstance(conflicts, int) else None,
+        )
+
+    def as_json(self) -> dict[str, object]:
+        out: dict[str, object] = {
+            "rejected": dict(sorted(self.rejected.items())),
+            "timeouts": dict(sorted(self.timeouts.items())),
+            "safe_state_entries": self.safe_state_entries,
+        }
+        if self.address_conflicts is not None:
+            out["address_conflicts"] = self.address_conflicts
+        return out
+
+
+@dataclass(frozen=True)
+class RunFacts:
+    """What the verdict is decided on.
+
+    :param bus: per node (``TCU``, ``PLANT``, ``BENCH``), its own account; a node
+        missing here did not report (a process that died, an attached node).
+    :param shifts: the metrics' shift entries (``from``, ``to``, ``completed``, ``abort``).
+    :param realtime: the run was on the wall clock.
+    :param deadline_misses: all nodes' deadline misses (realtime).
+    :param miss_budget: misses a valid realtime run may have.
+    :param error: the run ended on an error (a node died or went silent).
+    :param interrupted: stopped by SIGINT/SIGTERM before its end.
+    :param expected_nodes: nodes that must have reported their account.
+    """
+
+    bus: Mapping[str, NodeBus]
+    shifts: Sequence[Mapping[str, object]] = ()
+    realtime: bool = False
+    deadline_misses: int = 0
+    miss_budget: int = 0
+    error: str | None = None
+    interrupted: bool = False
+    expected_nodes: Sequence[str] = ()
+
+
+def _counts(counts: Mapping[str, int], kinds: Sequence[str] | None = None) -> str:
+    items = [(k, n) for k, n in sorted(counts.items()) if n and (kinds is None or k in kinds)]
+    return ", ".join(f"{n} {k}" for k, n in items)
+
+
+def invalid_reasons(facts: RunFacts) -> list[str]:
+    """Every reason the run is not valid, in a fixed order; empty when it is valid."""
+    reasons: list[str] = []
+    if facts.error is not None:
+        reasons.append(f"error: {facts.error}")
+    if facts.interrupted:
+        reasons.append("interrupted before its end")
+    for node in facts.expected_nodes:
+        if node not in facts.bus:
+            reasons.append(f"{node} did not report its bus counters")
+    for node, account in sorted(facts.bus.items()):
+        dropped = sum(account.rejected.get(k, 0) for k in INVALIDATING_REJECTS)
+        if dropped:
+            detail = _counts(account.rejected, INVALIDATING_REJECTS)
+            reasons.append(f"{node} dropped {dropped} frames it consumes ({detail})")
+        if account.address_conflicts:
+            reasons.append(
+                f"{node} saw {account.address_conflicts} frames under its own source "
+                "address that it did not send (address conflict)"
+            )
+        if sum(account.timeouts.values()):
+            reasons.append(f"{node} timeouts: {_counts(account.timeouts)}")
+        if account.safe_state_entries:
+            reasons.append(f"{node} entered its safe state {account.safe_state_entries} times")
+    for shift in facts.shifts:
+        if not shift.get("completed"):
+            why = shift.get("abort") or "not completed"
+            reasons.append(f"shift {shift.get('from')}->{shift.get('to')} not completed ({why})")
+    if facts.realtime and facts.deadline_misses > facts.miss_budget:
+        reasons.append(
+            f"{facts.deadline_misses} deadline misses, over the budget of {facts.miss_budget}"
+        )
+    return reasons
