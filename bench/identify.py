@@ -47,6 +47,7 @@ from bench.scenarios import (
 )
 from dbc import database
 from dbc.cli_common import CLOCKS, Clock
+from dbc.enums import ClutchState
 from dbc.errors import BusLayerError
 from plant_node.node import BusInputs, commands_from_bus
 from tcu.excitation import EXPERIMENTS, ExcitationCore, OperatingPoint
@@ -62,7 +63,6 @@ from tcu.imsr.torque_mpc import measured_outputs
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.node import CONSUMES as TCU_CONSUMES
 from tcu.node import inputs_from_bus
-from tcu.strategies.base import ClutchState
 
 FEEDBACK = ("EEC1", "MG1_STAT", "CLU_STAT", "EMT_SENS2")
 COMMANDS = ("TSC1", "MG1_CMD", "CLU_CMD")

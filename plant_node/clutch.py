@@ -22,25 +22,9 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from enum import IntEnum
 
+from dbc.enums import ClutchMode
 from plant_node.params import ClutchParams
-
-
-class ClutchMode(IntEnum):
-    """What the clutch command requests."""
-
-    FORCE = 0
-    CAPACITY = 1
-
-
-class ClutchState(IntEnum):
-    """Clutch state as the clutch ECU reports it."""
-
-    OPEN = 0
-    SLIPPING = 1
-    LOCKED = 2
-
 
 #: Below this kinetic capacity (160 N of normal force, about the return-spring preload
 #: at the kiss point) the clutch ECU reports the clutch open, Nm.
@@ -123,19 +107,22 @@ class ClutchActuator:
         """Advance the normal force by one tick.
 
         In capacity mode the clutch ECU converts the requested torque with its nominal
-        kinetic coefficient (eq. 3). Sets :attr:`normal_force_mean_n` (applied over the
-        tick) and :attr:`normal_force_n` (at its end).
+        kinetic coefficient (eq. 3); open, it requests no force. Sets
+        :attr:`normal_force_mean_n` (applied over the tick) and :attr:`normal_force_n` (at
+        its end).
 
-        :param mode: force or capacity request.
+        :param mode: open, force or capacity request.
         :param force_request_n: requested normal force.
         :param capacity_request_nm: requested kinetic torque capacity.
         :param dt_s: tick length.
         """
         p = self.params
-        if mode == ClutchMode.CAPACITY:
+        if mode == ClutchMode.CAPACITY_CONTROL:
             request = capacity_request_nm / p.torque_per_newton_kinetic
-        else:
+        elif mode == ClutchMode.FORCE_CONTROL:
             request = force_request_n
+        else:  # open: the normally open clutch is released
+            request = 0.0
         request = min(max(request, 0.0), p.max_normal_force_n)
         dead_ticks = round(p.dead_time_s / dt_s)
         line = self._line

@@ -15,19 +15,11 @@ so eq. 2, ``J_EM d(omega_EM)/dt = T_EM - T_outEM``, is integrated by
 from __future__ import annotations
 
 import math
-from enum import IntEnum
 
+from dbc.enums import EmMode
 from plant_node.params import ElectricMachineParams
 
 RPM_PER_RAD_S = 30.0 / math.pi
-
-
-class EmMode(IntEnum):
-    """Inverter operating mode."""
-
-    OFF = 0
-    TORQUE = 1
-    SPEED = 2
 
 
 def torque_limit_nm(params: ElectricMachineParams, omega_rad_s: float) -> float:

@@ -23,20 +23,11 @@ from __future__ import annotations
 import math
 from bisect import bisect_right
 from collections import deque
-from enum import IntEnum
 
+from dbc.enums import EngineOverrideMode
 from plant_node.params import EngineParams
 
 RPM_PER_RAD_S = 30.0 / math.pi
-
-
-class EngineOverrideMode(IntEnum):
-    """J1939-71 TSC1 "Engine Override Control Mode"."""
-
-    NONE = 0
-    SPEED = 1
-    TORQUE = 2
-    LIMIT = 3
 
 
 def interpolate(xs: tuple[float, ...], ys: tuple[float, ...], x: float) -> float:
@@ -137,7 +128,7 @@ class Engine:
         self._delay_line: deque[float] = deque()
         self._governor_integral_nm = 0.0
         self._idle_integral_nm = 0.0
-        self._last_mode = EngineOverrideMode.NONE
+        self._last_mode = EngineOverrideMode.NO_OVERRIDE
 
     def update(
         self,
@@ -225,17 +216,17 @@ class Engine:
     ) -> float:
         """Brake-torque demand of the ECU (TSC1 arbitration, governors)."""
         p = self.params
-        if mode == EngineOverrideMode.SPEED:
-            if self._last_mode != EngineOverrideMode.SPEED:
+        if mode == EngineOverrideMode.SPEED_CONTROL:
+            if self._last_mode != EngineOverrideMode.SPEED_CONTROL:
                 # Bumpless entry: the integrator starts at the present brake torque.
                 self._governor_integral_nm = self.fuel_torque_nm + drag_nm
             error = speed_request_rpm / RPM_PER_RAD_S - omega_rad_s
             integral = self._governor_integral_nm + p.governor_ki_nm_per_rad * error * dt_s
             self._governor_integral_nm = min(max(integral, drag_nm), full_load_nm)
             return self._governor_integral_nm + p.governor_kp_nm_per_rad_s * error
-        if mode == EngineOverrideMode.TORQUE:
+        if mode == EngineOverrideMode.TORQUE_CONTROL:
             demand = torque_request_nm
-        elif mode == EngineOverrideMode.LIMIT:
+        elif mode == EngineOverrideMode.SPEED_TORQUE_LIMIT_CONTROL:
             demand = min(self.driver_demand_torque_nm, torque_request_nm)
         else:
             demand = self.driver_demand_torque_nm

@@ -33,13 +33,21 @@ import can
 
 from dbc.codec import Decoded
 from dbc.database import Contract
+from dbc.enums import (
+    ClutchMode,
+    EmMode,
+    EmState,
+    EngagedGear,
+    EngineOverrideMode,
+    EngineStarterMode,
+    EngineTorqueMode,
+    LoadMotorMode,
+    RunState,
+)
 from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import CanNode
-from plant_node.clutch import ClutchMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
-from plant_node.engine import EngineOverrideMode
 from plant_node.gearbox import GearState
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
@@ -49,15 +57,6 @@ log = logging.getLogger(__name__)
 IDENTITIES = ("PLANT", "ENG", "MG1", "CLU", "EMT", "LMC", "BMS")
 CONSUMES = ("TSC1", "MG1_CMD", "CLU_CMD", "SAC_CMD", "LMC_CMD", "BENCH_CTRL")
 TICK_S = 0.001
-
-# J1939 / DBC enumerations used below (values of the DBC's VAL_ tables)
-_EEC1_TORQUE_MODE_PEDAL = 1  # SPN 899 "accelerator pedal / operator selection"
-_EEC1_TORQUE_MODE_TRANSMISSION = 6  # SPN 899 "transmission control" (TSC1 active)
-_MG1_STATE_OFF, _MG1_STATE_READY, _MG1_STATE_ACTIVE, _MG1_STATE_FAULT = 0, 1, 2, 3
-_CLU_MODE_OPEN, _CLU_MODE_FORCE, _CLU_MODE_CAPACITY = 0, 1, 2
-_GEAR_IN_TRANSIT, _GEAR_BUTTING = 9, 10
-_LMC_MODE_ROAD_LOAD = 1
-_BENCH_RUN_STATE_END = 2
 _NO_CONTROLLER = 0xFF  # SPN 1483: no device controls the engine
 RPM_PER_RAD_S = 30.0 / math.pi
 
@@ -80,7 +79,7 @@ def commands_from_bus(inputs: BusInputs, reference_torque_nm: float) -> PlantCom
     """
     pedal = inputs.bench_ctrl["PedalPosition"] if inputs.bench_ctrl is not None else 0.0
     driver_demand_nm = pedal / 100.0 * reference_torque_nm  # the engine's own pedal map
-    override = EngineOverrideMode.NONE
+    override = EngineOverrideMode.NO_OVERRIDE
     torque_request = speed_request = 0.0
     if inputs.tsc1 is not None:
         override = EngineOverrideMode(int(inputs.tsc1["EngOverrideCtrlMode"]))
@@ -95,13 +94,14 @@ def commands_from_bus(inputs: BusInputs, reference_torque_nm: float) -> PlantCom
         em_mode = EmMode(int(inputs.mg1_cmd["Mg1Mode"]))
         em_torque = inputs.mg1_cmd["Mg1TorqueReq"]
         em_speed = inputs.mg1_cmd["Mg1SpeedReq"]
-    clutch_mode, clutch_force, clutch_capacity = ClutchMode.FORCE, 0.0, 0.0
+    clutch_mode, clutch_force, clutch_capacity = ClutchMode.OPEN, 0.0, 0.0
     if inputs.clu_cmd is not None:
         mode = int(inputs.clu_cmd["CluMode"])
-        if mode == _CLU_MODE_FORCE:
+        if mode == ClutchMode.FORCE_CONTROL:
+            clutch_mode = ClutchMode.FORCE_CONTROL
             clutch_force = inputs.clu_cmd["CluForceReq"]
-        elif mode == _CLU_MODE_CAPACITY:
-            clutch_mode = ClutchMode.CAPACITY
+        elif mode == ClutchMode.CAPACITY_CONTROL:
+            clutch_mode = ClutchMode.CAPACITY_CONTROL
             clutch_capacity = inputs.clu_cmd["CluCapacityReq"]
     voltage, enable, rail = 0.0, False, 0
     if inputs.sac_cmd is not None:
@@ -158,12 +158,12 @@ class PlantNode(CanNode):
     # ----------------------------------------------------------------- receive
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         self._latest[frame.name] = frame.signals
-        if frame.name == "LMC_CMD" and int(frame.signals["LmcMode"]) == _LMC_MODE_ROAD_LOAD:
+        if frame.name == "LMC_CMD" and int(frame.signals["LmcMode"]) == LoadMotorMode.ROAD_LOAD:
             s = frame.signals
             self.plant.set_load(s["VehicleMass"], s["RoadGrade"], s["ExtraLoadTorque"])
         elif (
             frame.name == "BENCH_CTRL"
-            and int(frame.signals["BenchRunState"]) == _BENCH_RUN_STATE_END
+            and int(frame.signals["BenchRunState"]) == RunState.END
         ):
             self._end_requested = True
 
@@ -215,9 +215,11 @@ class PlantNode(CanNode):
         c = self._commands
         demand = c.engine_torque_request_nm if tsc1_active else c.driver_demand_torque_nm
         return {
-            "EngTorqueMode": _EEC1_TORQUE_MODE_TRANSMISSION
-            if tsc1_active
-            else _EEC1_TORQUE_MODE_PEDAL,
+            "EngTorqueMode": int(
+                EngineTorqueMode.TRANSMISSION_CONTROL
+                if tsc1_active
+                else EngineTorqueMode.ACCEL_PEDAL_OPERATOR_SELECTION
+            ),
             "ActlEngPrcntTorqueHighRes": actual_frac,
             "DriversDemandEngPercentTorque": round(m.engine_driver_demand_torque_nm / ref * 100),
             "ActualEngPercentTorque": actual,
@@ -225,23 +227,23 @@ class PlantNode(CanNode):
             "SrcAddrssOfCtrllngDvcForEngCtrl": self._controller_sa
             if tsc1_active
             else _NO_CONTROLLER,
-            "EngStarterMode": 0,
+            "EngStarterMode": int(EngineStarterMode.START_NOT_REQUESTED),
             "EngDemandPercentTorque": round(demand / ref * 100),
         }
 
     def _mg1_stat(self, m: PlantMeasurements) -> dict[str, float]:
         if "MG1_CMD" in self._lost:
-            state = _MG1_STATE_FAULT
+            state = EmState.FAULT
         elif self._commands.em_mode is EmMode.OFF:
-            state = _MG1_STATE_READY
+            state = EmState.READY
         else:
-            state = _MG1_STATE_ACTIVE
+            state = EmState.ACTIVE
         return {
             "Mg1Speed": m.em_speed_rpm,
             "Mg1TorqueActual": m.em_torque_nm,
             "Mg1DcVoltage": m.em_dc_voltage_v,
             "Mg1DcCurrent": m.em_dc_current_a,
-            "Mg1State": state,
+            "Mg1State": int(state),
         }
 
     @staticmethod
@@ -263,13 +265,13 @@ class PlantNode(CanNode):
     @staticmethod
     def _emt_sens2(m: PlantMeasurements) -> dict[str, float]:
         if m.gear_state is GearState.BUTTING:
-            gear = _GEAR_BUTTING
+            gear = int(EngagedGear.BUTTING)
         elif m.gear_state is GearState.ENGAGED:
             gear = m.engaged_gear
         elif m.selected_rail == 0:
-            gear = _GEAR_IN_TRANSIT  # the shift finger is changing rail
+            gear = int(EngagedGear.IN_TRANSIT)  # the shift finger is changing rail
         else:
-            gear = 0
+            gear = int(EngagedGear.NEUTRAL)
         return {
             "InputShaftSpeed": m.gearbox_input_speed_rpm,
             "OutputShaftSpeed": m.gearbox_output_speed_rpm,

@@ -28,12 +28,11 @@ import math
 import random
 from dataclasses import dataclass
 
+from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
 from plant_node.battery import Battery
 from plant_node.clutch import (
     OPEN_CAPACITY_NM,
     ClutchActuator,
-    ClutchMode,
-    ClutchState,
     locked_clutch_torque_nm,
     slipping_clutch_torque_nm,
 )
@@ -47,8 +46,8 @@ from plant_node.driveline import (
     road_load_force_n,
     rolling_resistance_force_n,
 )
-from plant_node.electric_machine import ElectricMachine, EmMode
-from plant_node.engine import Engine, EngineOverrideMode, drag_torque_nm
+from plant_node.electric_machine import ElectricMachine
+from plant_node.engine import Engine, drag_torque_nm
 from plant_node.gearbox import (
     GearboxParams,
     GearState,
@@ -76,10 +75,11 @@ class PlantCommands:
     """
 
     #: TSC1 override mode and requests.
-    engine_override_mode: EngineOverrideMode = EngineOverrideMode.NONE
+    engine_override_mode: EngineOverrideMode = EngineOverrideMode.NO_OVERRIDE
     engine_torque_request_nm: float = 0.0
     engine_speed_request_rpm: float = 0.0
-    #: Driver's demand brake torque (accelerator pedal); used with override NONE/LIMIT.
+    #: Driver's demand brake torque (accelerator pedal); used with override
+    #: NO_OVERRIDE and SPEED_TORQUE_LIMIT_CONTROL.
     driver_demand_torque_nm: float = 0.0
     #: Ignition/fuel enable: the engine runs once cranked above its firing speed.
     engine_fuel_enable: bool = True
@@ -87,8 +87,9 @@ class PlantCommands:
     em_mode: EmMode = EmMode.OFF
     em_torque_request_nm: float = 0.0
     em_speed_request_rpm: float = 0.0
-    #: CLU_CMD: normal force, or kinetic torque capacity, request.
-    clutch_mode: ClutchMode = ClutchMode.FORCE
+    #: CLU_CMD: normal force, or kinetic torque capacity, request (the default, 0 N of
+    #: force, is the open clutch).
+    clutch_mode: ClutchMode = ClutchMode.FORCE_CONTROL
     clutch_force_request_n: float = 0.0
     clutch_capacity_request_nm: float = 0.0
     #: SAC_CMD: shift motor voltage (clipped to the 24 V supply), bridge enable, and

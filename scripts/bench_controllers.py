@@ -26,13 +26,13 @@ import numpy as np
 from bench.node import BenchNode
 from bench.scenarios import build
 from dbc import database
+from dbc.enums import Phase
 from dbc.runtime import run_inproc
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr.spc import identify
 from tcu.node import TcuNode
-from tcu.sequencer import Phase
 
 
 def mpc_times(n: int = 2000) -> list[float]:

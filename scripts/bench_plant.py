@@ -23,9 +23,8 @@ import time
 import numpy as np
 from scipy.signal import butter, filtfilt
 
+from dbc.enums import EmMode, EngineOverrideMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
-from plant_node.engine import EngineOverrideMode
 from plant_node.params import IntegrationParams, PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
 
@@ -55,7 +54,7 @@ def commands_at(t: float, m: PlantMeasurements) -> PlantCommands:
     t1, t2 = t0 + 0.12, t0 + 0.165
     t3, t3e = t2 + 0.06, t2 + 0.1
     engine_mode, engine_torque, engine_speed = (
-        EngineOverrideMode.TORQUE, ramp(t, 0.0, 0.3, 0.0, 800.0), 0.0,
+        EngineOverrideMode.TORQUE_CONTROL, ramp(t, 0.0, 0.3, 0.0, 800.0), 0.0,
     )
     em_mode, em_torque, em_speed = EmMode.TORQUE, ramp(t, 0.0, 0.3, 0.0, 200.0), 0.0
     force, voltage, rail = 90_000.0, 0.0, 2
@@ -71,14 +70,14 @@ def commands_at(t: float, m: PlantMeasurements) -> PlantCommands:
         rail = 3
         target = RATIO_5 * m.gearbox_output_speed_rpm
         em_mode, em_speed = EmMode.SPEED, target
-        engine_mode, engine_speed = EngineOverrideMode.SPEED, target
+        engine_mode, engine_speed = EngineOverrideMode.SPEED_CONTROL, target
     if t3 <= t < t3 + 0.036:
         voltage = -24.0
     if t >= t3e:
         em_mode, em_torque = EmMode.TORQUE, ramp(t, t3e, t3e + 0.2, 0.0, 200.0)
         force = ramp(t, t3e, t3e + 0.25, 0.0, 90_000.0)
         if t >= t3e + 0.15:
-            engine_mode = EngineOverrideMode.TORQUE
+            engine_mode = EngineOverrideMode.TORQUE_CONTROL
             engine_torque = ramp(t, t3e + 0.15, t3e + 0.35, 0.0, 800.0)
     return PlantCommands(
         engine_override_mode=engine_mode, engine_torque_request_nm=engine_torque,

@@ -23,8 +23,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from dbc.enums import FailReason, Phase
 from tcu.params import AdmissionParams, GearboxNominal
-from tcu.sequencer import SHIFT_PHASES, FailReason, Phase
+from tcu.sequencer import SHIFT_PHASES
 
 
 @dataclass(frozen=True, slots=True)

@@ -29,14 +29,23 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field, replace
 
+from dbc.enums import (
+    ClutchMode,
+    ClutchState,
+    DriveMode,
+    EmMode,
+    EngagedGear,
+    EngineOverrideMode,
+    FailReason,
+    Phase,
+    RunState,
+    StrategyId,
+)
 from tcu.admission import Admission, AdmissionInputs, admit
 from tcu.blocks import clamp
 from tcu.params import TcuParams
 from tcu.sequencer import (
-    GEAR_IN_TRANSIT,
     SHIFT_PHASES,
-    FailReason,
-    Phase,
     SequencerInputs,
     ShiftMarks,
     Transition,
@@ -46,16 +55,9 @@ from tcu.sequencer import (
 from tcu.strategies import make_strategy
 from tcu.strategies.base import (
     ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    DriveMode,
-    EmMode,
-    EngineOverrideMode,
     PhaseInputs,
-    RunState,
     ShiftContext,
     Strategy,
-    StrategyId,
     TcuInputs,
     TorqueSplit,
     dog_slip_rpm,
@@ -112,7 +114,7 @@ class TcuOutputs:
     """Commands and status of one tick, in physical units."""
 
     # TSC1
-    engine_override_mode: EngineOverrideMode = EngineOverrideMode.TORQUE
+    engine_override_mode: EngineOverrideMode = EngineOverrideMode.TORQUE_CONTROL
     engine_torque_request_nm: float = 0.0
     engine_speed_request_rpm: float = 0.0
     # MG1_CMD
@@ -289,7 +291,7 @@ class TcuCore:
         while window and window[0][0] < horizon:
             window.popleft()
         if self._rail_pending:
-            if inputs.gear_code == GEAR_IN_TRANSIT:
+            if inputs.gear_code == EngagedGear.IN_TRANSIT:
                 self._transit_seen = True
             elif (
                 self._transit_seen
@@ -523,15 +525,8 @@ class TcuCore:
 __all__ = [
     "MAX_CONSECUTIVE_ABORTS",
     "ActuatorCommands",
-    "ClutchMode",
-    "ClutchState",
-    "DriveMode",
-    "EmMode",
-    "EngineOverrideMode",
     "FaultFlags",
-    "RunState",
     "ShiftRecord",
-    "StrategyId",
     "TcuCore",
     "TcuInputs",
     "TcuOutputs",

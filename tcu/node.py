@@ -22,12 +22,26 @@ import can
 
 from dbc.codec import Decoded, Reject
 from dbc.database import Contract
+from dbc.enums import (
+    ActuatorEnable,
+    ClutchState,
+    DisengageRequest,
+    DriveMode,
+    InhibitRequest,
+    J1939Engaged,
+    OverridePriority,
+    RunState,
+    ShiftInProcess,
+    SpeedControlCondition,
+    Tsc1ControlPurpose,
+    Tsc1TransmissionRate,
+)
 from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import CanNode
 from tcu.core import TcuCore, TcuOutputs
 from tcu.params import TcuParams
-from tcu.strategies.base import ClutchState, DriveMode, RunState, TcuInputs
+from tcu.strategies.base import TcuInputs
 
 CONSUMES = (
     "EEC1",
@@ -52,9 +66,6 @@ GROUPS = {
     "bench_valid": ("TC1", "BENCH_CTRL"),
 }
 FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender) is reported this long
-_TC1_ON = 1  # J1939 2-bit request "on" (inhibit enabled, disengage requested)
-_ETC_ON, _ETC_OFF = 1, 0
-_NO_DEVICE = 0xFF
 
 
 def _gear(value: float) -> int:
@@ -104,8 +115,10 @@ def inputs_from_bus(
         battery_charge_limit_w=sig("BMS_STAT", "BatteryChargePowerLimit") * 1e3,
         battery_discharge_limit_w=sig("BMS_STAT", "BatteryDischargePowerLimit") * 1e3,
         requested_gear=_gear(sig("TC1", "TransRequestedGear")),
-        shift_inhibit=int(sig("TC1", "TransGearShiftInhibitRequest")) == _TC1_ON,
-        disengage_request=int(sig("TC1", "DisengageDrivelineRequest")) == _TC1_ON,
+        shift_inhibit=int(sig("TC1", "TransGearShiftInhibitRequest"))
+        == InhibitRequest.INHIBIT_ENABLED,
+        disengage_request=int(sig("TC1", "DisengageDrivelineRequest"))
+        == DisengageRequest.DISENGAGE,
         drive_mode_request=DriveMode(int(sig("BENCH_CTRL", "DriveModeReq"))),
         driver_torque_demand_nm=sig("BENCH_CTRL", "DriverTorqueDemand"),
         run_state=RunState(int(sig("BENCH_CTRL", "BenchRunState"))),
@@ -222,12 +235,15 @@ class TcuNode(CanNode):
             whole, frac = split_percent(o.engine_torque_request_nm, self.reference_torque_nm)
             return {
                 "EngOverrideCtrlMode": int(o.engine_override_mode),
-                "EngRqedSpeedCtrlConditions": 0,
-                "OverrideCtrlModePriority": 1,  # high: the transmission's override
+                "EngRqedSpeedCtrlConditions": int(
+                    SpeedControlCondition.TRANSIENT_DRIVELINE_DISENGAGED
+                ),
+                # high: the transmission's override
+                "OverrideCtrlModePriority": int(OverridePriority.HIGH),
                 "EngRqedSpeed_SpeedLimit": max(0.0, o.engine_speed_request_rpm),
                 "EngRqedTorque_TorqueLimit": whole,
-                "TSC1TransRate": 7,  # standard 10 ms
-                "TSC1CtrlPurpose": 31,  # temporary powertrain control
+                "TSC1TransRate": int(Tsc1TransmissionRate.STANDARD_RATE10MS),
+                "TSC1CtrlPurpose": int(Tsc1ControlPurpose.TEMPORARY_POWER_TRAIN_CONTROL),
                 "EngRqedTorqueFrac": frac,
             }
         if name == "MG1_CMD":
@@ -245,15 +261,24 @@ class TcuNode(CanNode):
         if name == "SAC_CMD":
             return {
                 "SacMotorVoltage": o.shift_motor_voltage_v,
-                "SacEnable": 1 if o.shift_motor_enable else 0,
+                "SacEnable": int(
+                    ActuatorEnable.ENABLED if o.shift_motor_enable else ActuatorEnable.DISABLED
+                ),
                 "SacRailSelect": max(0, o.shift_rail - 1),
             }
         if name == "ETC1":
             slip = o.clutch_slip_pct if math.isfinite(o.clutch_slip_pct) else 0.0
             return {
-                "TransDrivelineEngaged": _ETC_ON if o.driveline_engaged else _ETC_OFF,
-                "TorqueConverterLockupEngaged": 3,  # not available: no converter
-                "TransShiftInProcess": _ETC_ON if o.shift_in_process else _ETC_OFF,
+                "TransDrivelineEngaged": int(
+                    J1939Engaged.ENGAGED if o.driveline_engaged else J1939Engaged.DISENGAGED
+                ),
+                # no torque converter
+                "TorqueConverterLockupEngaged": int(J1939Engaged.NOT_AVAILABLE),
+                "TransShiftInProcess": int(
+                    ShiftInProcess.IN_PROCESS
+                    if o.shift_in_process
+                    else ShiftInProcess.NOT_IN_PROCESS
+                ),
                 "TransOutputShaftSpeed": max(0.0, o.output_shaft_speed_rpm),
                 "PercentClutchSlip": min(max(slip, 0.0), 100.0),
                 "TransInputShaftSpeed": max(0.0, o.input_shaft_speed_rpm),

@@ -40,50 +40,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from enum import IntEnum
 
+from dbc.enums import EngagedGear, FailReason, Phase
 from tcu.params import SequencerParams
-
-#: EMT_SENS2 EngagedGear codes besides the gears 1..8 (DBC value table).
-GEAR_NEUTRAL = 0
-GEAR_IN_TRANSIT = 9
-GEAR_BUTTING = 10
-
-
-class Phase(IntEnum):
-    """TCU_STAT TcuPhase (DBC value table)."""
-
-    IDLE = 0
-    TORQUE_UNLOAD = 1
-    PICKUP = 2
-    SPEED_SYNC = 3
-    ENGAGE = 4
-    TORQUE_RECOVERY = 5
-    SAFE_STATE = 6
-
 
 #: The phases during which a shift is in process.
 SHIFT_PHASES = frozenset(
     {Phase.TORQUE_UNLOAD, Phase.PICKUP, Phase.SPEED_SYNC, Phase.ENGAGE, Phase.TORQUE_RECOVERY}
 )
-
-
-class FailReason(IntEnum):
-    """TCU_STAT TcuFailReason (DBC value table): why a shift was refused or aborted."""
-
-    NONE = 0
-    INVALID_GEAR = 1
-    SAME_GEAR = 2
-    SHIFT_INHIBITED = 3
-    SHIFT_IN_PROGRESS = 4
-    OVERSPEED_RISK = 5
-    UNDERSPEED_RISK = 6
-    FEEDBACK_LOST = 7
-    PHASE_TIMEOUT = 8
-    ENGAGE_FAILED = 9
-    NOT_RUNNING = 10
-    SAFE_STATE = 11
-    E2E_ERROR = 12
 
 
 @dataclass(frozen=True, slots=True)
@@ -114,7 +78,7 @@ class SequencerInputs:
     clutch_locked: bool = False
     #: Sleeve position of the selected rail, mm, and the EMT_SENS2 EngagedGear code.
     sleeve_position_mm: float = 0.0
-    gear_code: int = GEAR_NEUTRAL
+    gear_code: int = EngagedGear.NEUTRAL
     #: The finger is on the target gear's rail (selection finished).
     rail_ready: bool = False
     #: Largest |input speed / i_target - output speed| over the hold window, rpm.
@@ -221,7 +185,7 @@ def neutral_reached(inputs: SequencerInputs, params: SequencerParams) -> bool:
     :param params: thresholds.
     """
     return (
-        inputs.gear_code == GEAR_NEUTRAL
+        inputs.gear_code == EngagedGear.NEUTRAL
         and abs(inputs.sleeve_position_mm) <= params.neutral_tolerance_mm
     )
 
@@ -235,7 +199,7 @@ def synchronized(inputs: SequencerInputs, params: SequencerParams) -> bool:
     """
     return (
         inputs.rail_ready
-        and inputs.gear_code == GEAR_NEUTRAL
+        and inputs.gear_code == EngagedGear.NEUTRAL
         and inputs.time_in_phase_ms >= params.sync_hold_ms
         and inputs.dog_slip_max_rpm <= params.sync_tolerance_rpm
     )
@@ -276,7 +240,7 @@ def sleeve_settled(inputs: SequencerInputs, params: SequencerParams) -> bool:
     :param params: thresholds.
     """
     depth = abs(inputs.sleeve_position_mm)
-    if inputs.gear_code == GEAR_NEUTRAL:
+    if inputs.gear_code == EngagedGear.NEUTRAL:
         return depth <= params.neutral_tolerance_mm
     return 1 <= inputs.gear_code <= 8 and depth >= params.engaged_depth_mm
 

@@ -36,15 +36,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import Enum
 
+from dbc.enums import ClutchMode, ClutchState, DriveMode, EngineOverrideMode, RunState
 from tcu.blocks import Ramp, RateLimiter, clamp
 from tcu.params import TcuParams
 from tcu.strategies.base import (
     ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    DriveMode,
-    EngineOverrideMode,
-    RunState,
     TcuInputs,
     TorqueSplit,
     clutch_torque_estimate_nm,
@@ -231,17 +227,17 @@ class EngineConnect:
         if self.stage is ConnectStage.LOCK:
             # never below the start capacity: the engine pushes with its start torque
             self._ramp.end = max(lock_capacity, self.params.supervisor.start_clutch_capacity_nm)
-        mode, torque, speed = EngineOverrideMode.TORQUE, 0.0, 0.0
+        mode, torque, speed = EngineOverrideMode.TORQUE_CONTROL, 0.0, 0.0
         capacity = 0.0
         if self.stage is ConnectStage.CRANK:
             capacity = self._ramp.update(now_ms)
             torque = s.start_engine_torque_nm if running else 0.0
         elif self.stage is ConnectStage.SYNC:
-            mode, speed = EngineOverrideMode.SPEED, inputs.input_shaft_speed_rpm
+            mode, speed = EngineOverrideMode.SPEED_CONTROL, inputs.input_shaft_speed_rpm
         elif self.stage is ConnectStage.LOCK:
             capacity = self._ramp.update(now_ms)
             if self.speed_control and inputs.clutch_state is not ClutchState.LOCKED:
-                mode, speed = EngineOverrideMode.SPEED, inputs.input_shaft_speed_rpm
+                mode, speed = EngineOverrideMode.SPEED_CONTROL, inputs.input_shaft_speed_rpm
             elif running and self._cranked:
                 # keep the start torque through the lock: no torque hole when it locks
                 torque = s.start_engine_torque_nm
@@ -412,7 +408,9 @@ class Supervisor:
                 engine_torque_request_nm=step.engine_torque_nm,
                 engine_speed_request_rpm=step.engine_speed_rpm,
                 em_torque_request_nm=em,
-                clutch_mode=ClutchMode.CAPACITY if step.clutch_capacity_nm > 0 else ClutchMode.OPEN,
+                clutch_mode=(
+                    ClutchMode.CAPACITY_CONTROL if step.clutch_capacity_nm > 0 else ClutchMode.OPEN
+                ),
                 clutch_capacity_request_nm=step.clutch_capacity_nm,
             )
 
@@ -431,7 +429,7 @@ class Supervisor:
         return ActuatorCommands(
             engine_torque_request_nm=engine,
             em_torque_request_nm=em,
-            clutch_mode=ClutchMode.CAPACITY if capacity > 0.5 else ClutchMode.OPEN,
+            clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.5 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity if capacity > 0.5 else 0.0,
         )
 

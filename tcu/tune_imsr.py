@@ -29,8 +29,8 @@ from dataclasses import replace
 import numpy as np
 from scipy.optimize import differential_evolution
 
+from dbc.enums import EmMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode as PlantEmMode
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands
 from tcu.imsr.smc_adrc import PositionSmcAdrc
@@ -58,7 +58,7 @@ def _move(plant: Plant, loop: PositionSmcAdrc, target_rad: float, ticks: int,
         itae_track += t * abs(loop.reference.value - m.shift_motor_angle_rad) * TICK_S
         plant.advance(
             PlantCommands(
-                em_mode=PlantEmMode.SPEED,
+                em_mode=EmMode.SPEED,
                 em_speed_request_rpm=hold_ratio * m.gearbox_output_speed_rpm,
                 shift_motor_voltage_v=round(voltage, 2),
                 shift_actuator_enable=True,

@@ -42,18 +42,12 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from dbc import database
+from dbc.enums import EmMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode as PlantEmMode
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
 from tcu.params import PidGains, TcuParams
-from tcu.strategies.base import (
-    ActuatorCommands,
-    PhaseInputs,
-    ShiftContext,
-    TcuInputs,
-    TorqueSplit,
-)
+from tcu.strategies.base import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
 from tcu.strategies.pid import PositionPid, SpeedPid, SpeedSyncPid
 
 TICK_S = 1e-3
@@ -149,7 +143,7 @@ def _position_move(
         itae += k * TICK_S * abs(loop.reference.value - m.shift_motor_angle_rad) * TICK_S
         plant.advance(
             PlantCommands(
-                em_mode=PlantEmMode.SPEED,
+                em_mode=EmMode.SPEED,
                 em_speed_request_rpm=hold_ratio * m.gearbox_output_speed_rpm,
                 shift_motor_voltage_v=voltage,
                 shift_actuator_enable=True,
@@ -212,7 +206,7 @@ def _sync_run(gains: PidGains, params: TcuParams, source: int, target: int, kmh:
         if k % em_cycle == 0:
             torque = round(command, 1)
         itae += k * TICK_S * abs(m.gearbox_input_speed_rpm / ratio - m.gearbox_output_speed_rpm)
-        plant.advance(PlantCommands(em_mode=PlantEmMode.TORQUE, em_torque_request_nm=torque),
+        plant.advance(PlantCommands(em_mode=EmMode.TORQUE, em_torque_request_nm=torque),
                       TICK_S)
         m = plant.measurements()
     return itae * TICK_S

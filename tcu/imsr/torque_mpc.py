@@ -42,16 +42,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
 from tcu.blocks import clamp
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import RAD_S_PER_RPM, TcuParams
 from tcu.strategies.base import (
     ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    EmMode,
-    EngineOverrideMode,
     PhaseController,
     PhaseInputs,
     TcuInputs,
@@ -279,7 +276,7 @@ class TorqueUnloadMpc(_MpcPhase):
             prev.clutch_mode is not ClutchMode.OPEN and engine_running(inputs.tcu, self.params)
         )
         engine = (prev.engine_torque_request_nm
-                  if prev.engine_override_mode is EngineOverrideMode.TORQUE
+                  if prev.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
                   else inputs.tcu.engine_torque_nm)
         self._u_model = np.array([engine if self._engine_connected else 0.0,
                                   prev.clutch_capacity_request_nm, prev.em_torque_request_nm])
@@ -349,7 +346,7 @@ class TorqueUnloadMpc(_MpcPhase):
         self._held = ActuatorCommands(
             engine_torque_request_nm=engine,
             em_torque_request_nm=clamp(float(u[2]), em_min, em_max),
-            clutch_mode=ClutchMode.CAPACITY if capacity > 0.0 else ClutchMode.OPEN,
+            clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity,
         )
         return self._held
@@ -381,7 +378,7 @@ class TorqueRecoveryMpc(_MpcPhase):
         else:
             self.stage = "slip"
         engine = (prev.engine_torque_request_nm
-                  if prev.engine_override_mode is EngineOverrideMode.TORQUE else 0.0)
+                  if prev.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL else 0.0)
         self._u_model = np.array([engine, 0.0, prev.em_torque_request_nm])
 
     def _begin_lock(self, inputs: PhaseInputs) -> None:
@@ -483,11 +480,11 @@ class TorqueRecoveryMpc(_MpcPhase):
         self._u_model = np.array([engine, capacity, float(u[2])])
         connected = t.engine_connected
         self._held = ActuatorCommands(
-            engine_override_mode=EngineOverrideMode.TORQUE,
+            engine_override_mode=EngineOverrideMode.TORQUE_CONTROL,
             engine_torque_request_nm=engine if connected else 0.0,
             em_mode=EmMode.TORQUE,
             em_torque_request_nm=clamp(float(u[2]), em_min, em_max),
-            clutch_mode=ClutchMode.CAPACITY if capacity > 0.0 else ClutchMode.OPEN,
+            clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=max(capacity, 0.0),
         )
         return self._held

@@ -18,9 +18,9 @@ strategies are interchangeable:
   that spans phases (an observer) is shared by handing the same object to two
   controllers when the strategy is built.
 
-This module also holds the decoded inputs of the TCU (:class:`TcuInputs`) and the
-command and state enumerations, because every part of the TCU (supervisor,
-strategies, core) exchanges them; :mod:`tcu.core` re-exports them.
+This module also holds the decoded inputs of the TCU (:class:`TcuInputs`), because
+every part of the TCU (supervisor, strategies, core) exchanges them; the command and
+state enumerations are the bus's (:mod:`dbc.enums`).
 """
 
 from __future__ import annotations
@@ -29,67 +29,19 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from dataclasses import dataclass
-from enum import IntEnum
 
+from dbc.enums import (
+    ClutchMode,
+    ClutchState,
+    DriveMode,
+    EmMode,
+    EngagedGear,
+    EngineOverrideMode,
+    Phase,
+    RunState,
+    StrategyId,
+)
 from tcu.params import TcuParams
-from tcu.sequencer import GEAR_NEUTRAL, Phase
-
-
-class EngineOverrideMode(IntEnum):
-    """TSC1 EngOverrideCtrlMode."""
-
-    NONE = 0
-    SPEED = 1
-    TORQUE = 2
-    LIMIT = 3
-
-
-class EmMode(IntEnum):
-    """MG1_CMD Mg1Mode."""
-
-    OFF = 0
-    TORQUE = 1
-    SPEED = 2
-
-
-class ClutchMode(IntEnum):
-    """CLU_CMD CluMode: open, normal-force request, or kinetic-capacity request."""
-
-    OPEN = 0
-    FORCE = 1
-    CAPACITY = 2
-
-
-class ClutchState(IntEnum):
-    """CLU_STAT CluState."""
-
-    OPEN = 0
-    SLIPPING = 1
-    LOCKED = 2
-
-
-class DriveMode(IntEnum):
-    """BENCH_CTRL DriveModeReq / TCU_STAT TcuDriveMode."""
-
-    EV = 0
-    HYBRID = 1
-    ENGINE = 2
-
-
-class RunState(IntEnum):
-    """BENCH_CTRL BenchRunState."""
-
-    STOP = 0
-    RUN = 1
-    END = 2
-
-
-class StrategyId(IntEnum):
-    """TCU_STAT TcuStrategy."""
-
-    NONE = 0
-    PID = 1
-    IMSR = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -122,7 +74,7 @@ class TcuInputs:
     output_shaft_speed_rpm: float = 0.0
     sleeve_position_mm: float = 0.0
     #: EngagedGear: 0 neutral, 1..8, 9 in transit (finger between rails), 10 butting.
-    gear_code: int = GEAR_NEUTRAL
+    gear_code: int = EngagedGear.NEUTRAL
     # Load motor (LMC_STAT)
     vehicle_speed_kmh: float = 0.0
     # Battery (BMS_STAT)
@@ -171,7 +123,7 @@ class ActuatorCommands:
     The rail is chosen by the core, not here.
     """
 
-    engine_override_mode: EngineOverrideMode = EngineOverrideMode.TORQUE
+    engine_override_mode: EngineOverrideMode = EngineOverrideMode.TORQUE_CONTROL
     engine_torque_request_nm: float = 0.0
     engine_speed_request_rpm: float = 0.0
     em_mode: EmMode = EmMode.TORQUE
@@ -179,7 +131,7 @@ class ActuatorCommands:
     em_speed_request_rpm: float = 0.0
     clutch_mode: ClutchMode = ClutchMode.OPEN
     clutch_force_request_n: float = 0.0
-    #: Kinetic capacity request, Nm (CAPACITY mode).
+    #: Kinetic capacity request, Nm (CAPACITY_CONTROL mode).
     clutch_capacity_request_nm: float = 0.0
     shift_motor_voltage_v: float = 0.0
     shift_motor_enable: bool = False

@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import logging
 
+from dbc.enums import Phase, StrategyId
 from tcu.identify import load_predictors
 from tcu.imsr.smc_adrc import EngageSmc, PickupSmc, PositionSmcAdrc
 from tcu.imsr.sync_lq import LqSpeedControl, SpeedSyncLq
 from tcu.imsr.torque_mpc import build_torque_controllers
 from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
-from tcu.sequencer import Phase
-from tcu.strategies.base import PhaseController, Strategy, StrategyId
+from tcu.strategies.base import PhaseController, Strategy
 from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
 
 _LOG = logging.getLogger(__name__)

@@ -29,19 +29,14 @@ from __future__ import annotations
 
 import math
 
+from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode, Phase, StrategyId
 from tcu.blocks import Ramp, clamp
 from tcu.params import RAD_S_PER_RPM, TcuParams
-from tcu.sequencer import Phase
 from tcu.strategies.base import (
     ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    EmMode,
-    EngineOverrideMode,
     PhaseController,
     PhaseInputs,
     Strategy,
-    StrategyId,
     engine_running,
 )
 from tcu.supervisor import ConnectStage, EngineConnect, torque_limits
@@ -101,7 +96,7 @@ class TorqueUnloadRamps(PhaseController):
         prev = inputs.previous
         engine_start = (
             prev.engine_torque_request_nm
-            if prev.engine_override_mode is EngineOverrideMode.TORQUE
+            if prev.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
             else inputs.tcu.engine_torque_nm
         )
         self._engine.reset(engine_start, 0.0, inputs.now_ms)
@@ -126,7 +121,7 @@ class TorqueUnloadRamps(PhaseController):
         return ActuatorCommands(
             engine_torque_request_nm=engine,
             em_torque_request_nm=em_limited(self._em.update(now), inputs, self.params),
-            clutch_mode=ClutchMode.CAPACITY if capacity > 0.0 else ClutchMode.OPEN,
+            clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity,
         )
 
@@ -327,11 +322,11 @@ class TorqueRecoveryRamps(PhaseController):
             self._engine.end = targets.engine_torque_nm
             engine = self._engine.update(now) if self._engine_ramping else 0.0
         return ActuatorCommands(
-            engine_override_mode=EngineOverrideMode.TORQUE,
+            engine_override_mode=EngineOverrideMode.TORQUE_CONTROL,
             engine_torque_request_nm=engine,
             em_mode=EmMode.TORQUE,
             em_torque_request_nm=em_limited(em + compensation, inputs, self.params),
-            clutch_mode=ClutchMode.CAPACITY if capacity > 0.0 else ClutchMode.OPEN,
+            clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=max(capacity, 0.0),
         )
 

@@ -17,16 +17,10 @@ Gains: :class:`tcu.params.PidCalibration`, tuned by ``python -m tcu.tune_pid``.
 
 from __future__ import annotations
 
+from dbc.enums import Phase, StrategyId
 from tcu.blocks import Pid, RateLimiter
 from tcu.params import RAD_S_PER_RPM, PidGains, TcuParams
-from tcu.sequencer import Phase
-from tcu.strategies.base import (
-    ActuatorCommands,
-    PhaseController,
-    PhaseInputs,
-    Strategy,
-    StrategyId,
-)
+from tcu.strategies.base import ActuatorCommands, PhaseController, PhaseInputs, Strategy
 from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps, sync_reference_rpm
 from tcu.supervisor import torque_limits
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from dbc.enums import Phase
 from plant_node.config import PlantConfig
-from tcu.sequencer import Phase
 from tests.node_pair.test_tcu_plant_inproc import BenchRequest, settle
 
 

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 from functools import cache
 
+from dbc.enums import DriveMode, Phase
 from plant_node.config import PlantConfig
-from tcu.core import DriveMode
 from tcu.imsr.torque_mpc import TorqueRecoveryMpc, TorqueUnloadMpc
-from tcu.sequencer import Phase, ShiftMarks
+from tcu.sequencer import ShiftMarks
 from tests.node_pair.test_tcu_plant_inproc import BenchRequest, InprocBench, settle
 
 

@@ -7,10 +7,8 @@ import pytest
 
 from dbc import database
 from dbc.codec import Decoded, Parser
+from dbc.enums import ClutchMode, EmMode, EngineOverrideMode
 from dbc.runtime import CanNode, run_inproc
-from plant_node.clutch import ClutchMode
-from plant_node.electric_machine import EmMode
-from plant_node.engine import EngineOverrideMode
 from plant_node.node import (
     BusInputs,
     PlantNode,
@@ -44,10 +42,10 @@ def test_j1939_percent_torque_split(torque: float, whole: float, frac: float) ->
 
 def test_lost_commands_fall_back_to_the_ecu_safe_state() -> None:
     commands = commands_from_bus(BusInputs(None, None, None, None, None), REF)
-    assert commands.engine_override_mode is EngineOverrideMode.NONE
+    assert commands.engine_override_mode is EngineOverrideMode.NO_OVERRIDE
     assert commands.driver_demand_torque_nm == 0.0
     assert commands.em_mode is EmMode.OFF and commands.em_torque_request_nm == 0.0
-    assert commands.clutch_mode is ClutchMode.FORCE and commands.clutch_force_request_n == 0.0
+    assert commands.clutch_mode is ClutchMode.OPEN and commands.clutch_force_request_n == 0.0
     assert not commands.shift_actuator_enable and commands.shift_motor_voltage_v == 0.0
 
 
@@ -67,11 +65,11 @@ def test_bus_commands_map_to_physical_commands() -> None:
         ),
         REF,
     )
-    assert commands.engine_override_mode is EngineOverrideMode.TORQUE
+    assert commands.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
     assert commands.engine_torque_request_nm == pytest.approx(1003.125)
     assert commands.driver_demand_torque_nm == pytest.approx(1250.0)
     assert (commands.em_mode, commands.em_torque_request_nm) == (EmMode.TORQUE, -150.5)
-    assert commands.clutch_mode is ClutchMode.CAPACITY
+    assert commands.clutch_mode is ClutchMode.CAPACITY_CONTROL
     assert commands.clutch_capacity_request_nm == 800.0
     assert commands.shift_motor_voltage_v == -12.0 and commands.shift_actuator_enable
     assert commands.shift_rail == 2  # SacRailSelect 1 = Rail3_4 = rail 2

@@ -9,11 +9,11 @@ from bench.node import BenchNode
 from bench.scenarios import MODE_HYBRID, Settings, SingleShift
 from dbc import database
 from dbc.codec import Decoded, Reject
+from dbc.enums import ClutchState, DriveMode, RunState
 from dbc.runtime import CanNode, Node, run_inproc
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 from tcu.node import TcuNode, inputs_from_bus, split_percent
-from tcu.strategies.base import ClutchState, DriveMode, RunState
 
 CONTRACT = database.load()
 REF = 2500.0

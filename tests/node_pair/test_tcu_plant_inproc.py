@@ -22,30 +22,26 @@ from functools import cache
 import pytest
 
 from dbc import database
+from dbc.enums import (
+    ClutchMode,
+    DriveMode,
+    EngagedGear,
+    FailReason,
+    Phase,
+    RunState,
+)
 from dbc.health import timeout_ms
-from plant_node.clutch import ClutchMode as PlantClutchMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode as PlantEmMode
-from plant_node.engine import EngineOverrideMode as PlantOverride
 from plant_node.gearbox import GearState
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
-from tcu.core import (
-    ClutchMode,
-    ClutchState,
-    DriveMode,
-    RunState,
-    TcuCore,
-    TcuInputs,
-    TcuOutputs,
-)
+from tcu.core import TcuCore, TcuInputs, TcuOutputs
 from tcu.params import TcuParams
-from tcu.sequencer import FailReason, Phase, ShiftMarks
+from tcu.sequencer import ShiftMarks
 
 CONTRACT = database.load()
 REFERENCE_TORQUE_NM = CONTRACT.reference_torque_nm()
 TICK_S = 1e-3
-_GEAR_IN_TRANSIT, _GEAR_BUTTING = 9, 10
 
 
 def cycle_ms(name: str) -> int:
@@ -77,13 +73,13 @@ class BenchRequest:
 def feedback_fields(m: PlantMeasurements) -> dict[str, dict[str, object]]:
     """TcuInputs fields per feedback message, as the bus would carry them."""
     if m.gear_state is GearState.BUTTING:
-        gear = _GEAR_BUTTING
+        gear = int(EngagedGear.BUTTING)
     elif m.gear_state is GearState.ENGAGED:
         gear = m.engaged_gear
     elif m.selected_rail == 0:
-        gear = _GEAR_IN_TRANSIT
+        gear = int(EngagedGear.IN_TRANSIT)
     else:
-        gear = 0
+        gear = int(EngagedGear.NEUTRAL)
     return {
         "EEC1": {
             "engine_speed_rpm": quantize(max(m.engine_speed_rpm, 0.0), 0.125),
@@ -96,7 +92,7 @@ def feedback_fields(m: PlantMeasurements) -> dict[str, dict[str, object]]:
         "CLU_STAT": {
             "clutch_force_n": round(m.clutch_normal_force_n),
             "clutch_capacity_nm": quantize(m.clutch_torque_capacity_nm, 0.1),
-            "clutch_state": ClutchState(int(m.clutch_state)),
+            "clutch_state": m.clutch_state,
         },
         "EMT_SENS1": {
             "shift_motor_angle_rad": quantize(m.shift_motor_angle_rad, 0.001),
@@ -135,27 +131,22 @@ def alive(last_seen: int | None, name: str, now_ms: int) -> bool:
 
 def plant_commands(out: TcuOutputs) -> dict[str, dict[str, object]]:
     """PlantCommands fields per command message."""
-    if out.clutch_mode is ClutchMode.CAPACITY:
-        clutch_mode, force, capacity = (
-            PlantClutchMode.CAPACITY, 0.0, out.clutch_capacity_request_nm,
-        )
-    elif out.clutch_mode is ClutchMode.FORCE:
-        clutch_mode, force, capacity = PlantClutchMode.FORCE, out.clutch_force_request_n, 0.0
-    else:
-        clutch_mode, force, capacity = PlantClutchMode.FORCE, 0.0, 0.0
+    mode = out.clutch_mode
+    force = out.clutch_force_request_n if mode is ClutchMode.FORCE_CONTROL else 0.0
+    capacity = out.clutch_capacity_request_nm if mode is ClutchMode.CAPACITY_CONTROL else 0.0
     return {
         "TSC1": {
-            "engine_override_mode": PlantOverride(int(out.engine_override_mode)),
+            "engine_override_mode": out.engine_override_mode,
             "engine_torque_request_nm": j1939_torque_nm(out.engine_torque_request_nm),
             "engine_speed_request_rpm": quantize(max(out.engine_speed_request_rpm, 0.0), 0.125),
         },
         "MG1_CMD": {
-            "em_mode": PlantEmMode(int(out.em_mode)),
+            "em_mode": out.em_mode,
             "em_torque_request_nm": quantize(out.em_torque_request_nm, 0.1),
             "em_speed_request_rpm": quantize(out.em_speed_request_rpm, 0.125),
         },
         "CLU_CMD": {
-            "clutch_mode": clutch_mode,
+            "clutch_mode": mode,
             "clutch_force_request_n": force,
             "clutch_capacity_request_nm": quantize(capacity, 0.1),
         },

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from dbc.enums import EmMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode as PlantEmMode
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands
 from plant_node.shift_actuator import appendix_c_model
@@ -100,7 +100,7 @@ def _sim3_rmse(loop: PositionSmcAdrc | PositionPid, seed: int) -> float:
         voltage = loop.voltage_v(round(m.shift_motor_angle_rad, 3), TICK_S)
         squares += (loop.reference.value - m.shift_motor_angle_rad) ** 2
         plant.advance(
-            PlantCommands(em_mode=PlantEmMode.SPEED,
+            PlantCommands(em_mode=EmMode.SPEED,
                           em_speed_request_rpm=ratio * m.gearbox_output_speed_rpm,
                           shift_motor_voltage_v=round(voltage, 2), shift_actuator_enable=True,
                           shift_rail=2),

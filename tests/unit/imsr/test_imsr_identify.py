@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dbc.enums import ClutchMode, EngineOverrideMode
 from tcu.excitation import EXPERIMENTS, ExcitationCore, excitation_levels
 from tcu.identify import (
     INFO_KEYS,
@@ -22,7 +23,7 @@ from tcu.identify import (
     save_predictors,
 )
 from tcu.imsr_params import TorqueMpcCalibration
-from tcu.strategies.base import ClutchMode, EngineOverrideMode, TcuInputs
+from tcu.strategies.base import TcuInputs
 
 
 def _linear_records(n: int = 800, seed: int = 0) -> dict[str, Record]:
@@ -82,8 +83,8 @@ def test_excitation_core_timing_levels_and_modes() -> None:
     inputs = TcuInputs(gear_code=5, engine_speed_rpm=1200.0, input_shaft_speed_rpm=1200.0)
     outs = [core.update(inputs, t) for t in range(core.end_ms + 10)]
     first = outs[op.settle_ms]
-    assert first.engine_override_mode is EngineOverrideMode.TORQUE
-    assert first.clutch_mode is ClutchMode.CAPACITY and not first.shift_motor_enable
+    assert first.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
+    assert first.clutch_mode is ClutchMode.CAPACITY_CONTROL and not first.shift_motor_enable
     assert first.engine_torque_request_nm == pytest.approx(
         op.engine_nm + op.engine_amp_nm * levels[0, 0])
     assert first.em_torque_request_nm == pytest.approx(op.em_nm + op.em_amp_nm * levels[0, 2])

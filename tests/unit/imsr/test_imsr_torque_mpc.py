@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dbc.enums import ClutchState, DriveMode, Phase
 from tcu.imsr.torque_mpc import (
     TorqueRecoveryMpc,
     TorqueUnloadMpc,
@@ -13,17 +14,8 @@ from tcu.imsr.torque_mpc import (
 )
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import TcuParams
-from tcu.sequencer import Phase
 from tcu.strategies import imsr
-from tcu.strategies.base import (
-    ActuatorCommands,
-    ClutchState,
-    DriveMode,
-    PhaseInputs,
-    ShiftContext,
-    TcuInputs,
-    TorqueSplit,
-)
+from tcu.strategies.base import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
 from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
 
 

@@ -8,17 +8,15 @@ import math
 import numpy as np
 import pytest
 
+from dbc.enums import ClutchMode, ClutchState, EmMode
 from plant_node.clutch import (
     ClutchActuator,
-    ClutchMode,
-    ClutchState,
     kinetic_capacity_nm,
     locked_clutch_torque_nm,
     slipping_clutch_torque_nm,
     static_capacity_nm,
 )
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
 from plant_node.params import ClutchParams, PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
 
@@ -55,7 +53,7 @@ def test_normal_force_has_dead_time_then_first_order_lag() -> None:
     dt = 1e-3
     forces = []
     for _ in range(100):
-        actuator.update(ClutchMode.FORCE, 40_000.0, 0.0, dt)
+        actuator.update(ClutchMode.FORCE_CONTROL, 40_000.0, 0.0, dt)
         forces.append(actuator.normal_force_n)
     dead_ticks = round(p.dead_time_s / dt)
     assert all(f == 0.0 for f in forces[:dead_ticks])
@@ -70,7 +68,7 @@ def test_capacity_request_is_converted_with_the_kinetic_coefficient() -> None:
     p = ClutchParams()
     actuator = ClutchActuator(p, 0.0)
     for _ in range(400):
-        actuator.update(ClutchMode.CAPACITY, 0.0, 1000.0, 1e-3)
+        actuator.update(ClutchMode.CAPACITY_CONTROL, 0.0, 1000.0, 1e-3)
     np.testing.assert_allclose(kinetic_capacity_nm(p, actuator.normal_force_n), 1000.0, rtol=1e-6)
 
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from plant_node.clutch import ClutchState
+from dbc.enums import ClutchState
 from plant_node.config import PlantConfig, PlantConfigError
 from plant_node.gearbox import GearState
 from plant_node.params import PlantParams

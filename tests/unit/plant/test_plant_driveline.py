@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from dbc.enums import EmMode
 from plant_node.config import PlantConfig
 from plant_node.driveline import (
     aerodynamic_drag_force_n,
@@ -16,7 +17,6 @@ from plant_node.driveline import (
     road_load_force_n,
     rolling_resistance_force_n,
 )
-from plant_node.electric_machine import EmMode
 from plant_node.params import GRAVITY_M_S2, PlantParams, VehicleParams
 from plant_node.plant import Plant, PlantCommands
 

@@ -6,14 +6,10 @@ import math
 
 import numpy as np
 
+from dbc.enums import EmMode
 from plant_node.battery import Battery
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import (
-    ElectricMachine,
-    EmMode,
-    electric_power_w,
-    torque_limit_nm,
-)
+from plant_node.electric_machine import ElectricMachine, electric_power_w, torque_limit_nm
 from plant_node.params import BatteryParams, ElectricMachineParams, PlantParams
 from plant_node.plant import Plant, PlantCommands
 

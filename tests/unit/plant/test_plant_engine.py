@@ -6,16 +6,9 @@ import math
 
 import numpy as np
 
-from plant_node.clutch import ClutchState
+from dbc.enums import ClutchState, EmMode, EngineOverrideMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
-from plant_node.engine import (
-    Engine,
-    EngineOverrideMode,
-    drag_torque_nm,
-    fuel_torque_limit_nm,
-    full_load_torque_nm,
-)
+from plant_node.engine import Engine, drag_torque_nm, fuel_torque_limit_nm, full_load_torque_nm
 from plant_node.params import EngineParams, PlantParams
 from plant_node.plant import Plant, PlantCommands
 
@@ -52,7 +45,7 @@ def _steady_engine(speed_rpm: float) -> tuple[Engine, float]:
     drag = drag_torque_nm(p, rad_s(speed_rpm))
     engine = Engine(p, running=True, fuel_torque_nm=-drag)  # zero brake torque
     for _ in range(100):
-        engine.update(EngineOverrideMode.TORQUE, 0.0, 0.0, 0.0, True, rad_s(speed_rpm), DT)
+        engine.update(EngineOverrideMode.TORQUE_CONTROL, 0.0, 0.0, 0.0, True, rad_s(speed_rpm), DT)
     return engine, drag
 
 
@@ -64,7 +57,7 @@ def test_torque_follows_request_after_the_delay_with_first_order_lags() -> None:
     delay = round(p.torque_delay_s / DT)
     up = []
     for _ in range(200):
-        engine.update(EngineOverrideMode.TORQUE, 600.0, 0.0, 0.0, True, rad_s(1200.0), DT)
+        engine.update(EngineOverrideMode.TORQUE_CONTROL, 600.0, 0.0, 0.0, True, rad_s(1200.0), DT)
         up.append(engine.fuel_torque_nm)
     np.testing.assert_allclose(up[: delay], start, rtol=1e-9)
     for k in (delay + 10, delay + 60, delay + 150):
@@ -74,7 +67,7 @@ def test_torque_follows_request_after_the_delay_with_first_order_lags() -> None:
     # Falling back is faster than rising.
     down = []
     for _ in range(200):
-        engine.update(EngineOverrideMode.TORQUE, 0.0, 0.0, 0.0, True, rad_s(1200.0), DT)
+        engine.update(EngineOverrideMode.TORQUE_CONTROL, 0.0, 0.0, 0.0, True, rad_s(1200.0), DT)
         down.append(engine.fuel_torque_nm)
     high = up[-1]
     rise_63 = next(k for k, f in enumerate(up) if f - start >= (1 - math.exp(-1)) * (goal - start))
@@ -90,7 +83,7 @@ def test_full_load_builds_up_with_the_turbo_lag() -> None:
     limit = fuel_torque_limit_nm(p, rad_s(1200.0))
     fuel = []
     for _ in range(1500):
-        engine.update(EngineOverrideMode.TORQUE, 5000.0, 0.0, 0.0, True, rad_s(1200.0), DT)
+        engine.update(EngineOverrideMode.TORQUE_CONTROL, 5000.0, 0.0, 0.0, True, rad_s(1200.0), DT)
         fuel.append(engine.fuel_torque_nm)
     delay = round(p.torque_delay_s / DT)
     # The unboosted half comes within the fuel lag; the rest with the boost lag: at one
@@ -123,7 +116,7 @@ def test_overspeed_limit_the_free_engine_settles_below_high_idle() -> None:
 def test_speed_mode_governs_to_the_requested_speed() -> None:
     plant = Plant(PlantParams(), PlantConfig(gear=0, engine_on=True))
     commands = PlantCommands(
-        engine_override_mode=EngineOverrideMode.SPEED, engine_speed_request_rpm=1300.0
+        engine_override_mode=EngineOverrideMode.SPEED_CONTROL, engine_speed_request_rpm=1300.0
     )
     for _ in range(4000):
         plant.advance(commands, DT)
@@ -133,18 +126,21 @@ def test_speed_mode_governs_to_the_requested_speed() -> None:
 def test_limit_mode_caps_the_driver_demand() -> None:
     engine, _ = _steady_engine(1200.0)
     for _ in range(2000):
-        engine.update(EngineOverrideMode.LIMIT, 300.0, 0.0, 1500.0, True, rad_s(1200.0), DT)
+        engine.update(
+            EngineOverrideMode.SPEED_TORQUE_LIMIT_CONTROL,
+            300.0, 0.0, 1500.0, True, rad_s(1200.0), DT,
+        )
     np.testing.assert_allclose(engine.brake_torque_nm, 300.0, rtol=1e-3)
 
 
 def test_engine_fires_when_cranked_and_stops_without_fuel() -> None:
     p = EngineParams()
     engine = Engine(p, running=False)
-    engine.update(EngineOverrideMode.NONE, 0.0, 0.0, 0.0, True, rad_s(300.0), DT)
+    engine.update(EngineOverrideMode.NO_OVERRIDE, 0.0, 0.0, 0.0, True, rad_s(300.0), DT)
     assert not engine.running  # below the firing speed
-    engine.update(EngineOverrideMode.NONE, 0.0, 0.0, 0.0, True, rad_s(450.0), DT)
+    engine.update(EngineOverrideMode.NO_OVERRIDE, 0.0, 0.0, 0.0, True, rad_s(450.0), DT)
     assert engine.running
-    engine.update(EngineOverrideMode.NONE, 0.0, 0.0, 0.0, False, rad_s(450.0), DT)
+    engine.update(EngineOverrideMode.NO_OVERRIDE, 0.0, 0.0, 0.0, False, rad_s(450.0), DT)
     assert not engine.running
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from dbc.enums import EmMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
 from plant_node.gearbox import (
     GearState,
     can_engage,

@@ -15,10 +15,8 @@ from functools import cache
 import numpy as np
 from scipy.signal import butter, filtfilt
 
-from plant_node.clutch import ClutchState
+from dbc.enums import ClutchState, EmMode, EngineOverrideMode
 from plant_node.config import PlantConfig
-from plant_node.electric_machine import EmMode
-from plant_node.engine import EngineOverrideMode
 from plant_node.gearbox import GearState
 from plant_node.params import IntegrationParams, PlantParams
 from plant_node.plant import EnergyLedger, Plant, PlantCommands, PlantMeasurements
@@ -50,7 +48,7 @@ def ramp(t: float, t0: float, t1: float, a: float, b: float) -> float:
 def shift_profile(t: float, m: PlantMeasurements, dog_offset_rpm: float = 0.0) -> PlantCommands:
     """Open-loop 4->5 shift: 800 Nm engine + 200 Nm EM before and after."""
     engine_mode, engine_torque, engine_speed = (
-        EngineOverrideMode.TORQUE, ramp(t, 0.0, 0.3, 0.0, 800.0), 0.0,
+        EngineOverrideMode.TORQUE_CONTROL, ramp(t, 0.0, 0.3, 0.0, 800.0), 0.0,
     )
     em_mode, em_torque, em_speed = EmMode.TORQUE, ramp(t, 0.0, 0.3, 0.0, 200.0), 0.0
     force, voltage, rail = 90_000.0, 0.0, 2
@@ -66,14 +64,14 @@ def shift_profile(t: float, m: PlantMeasurements, dog_offset_rpm: float = 0.0) -
         rail = 3
         target = RATIO_5 * (m.gearbox_output_speed_rpm + dog_offset_rpm)
         em_mode, em_speed = EmMode.SPEED, target
-        engine_mode, engine_speed = EngineOverrideMode.SPEED, target
+        engine_mode, engine_speed = EngineOverrideMode.SPEED_CONTROL, target
     if T3 <= t < T3 + ENGAGE_S:
         voltage = -24.0
     if t >= T3E:
         em_mode, em_torque = EmMode.TORQUE, ramp(t, T3E, T3E + 0.2, 0.0, 200.0)
         force = ramp(t, T3E, T3E + 0.25, 0.0, 90_000.0)
         if t >= T3E + 0.15:
-            engine_mode, engine_torque = EngineOverrideMode.TORQUE, ramp(
+            engine_mode, engine_torque = EngineOverrideMode.TORQUE_CONTROL, ramp(
                 t, T3E + 0.15, T4, 0.0, 800.0
             )
     return PlantCommands(

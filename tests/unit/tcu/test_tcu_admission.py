@@ -6,9 +6,9 @@ import dataclasses
 
 import pytest
 
+from dbc.enums import FailReason, Phase
 from tcu.admission import Admission, AdmissionInputs, admit, target_input_speed_rpm
 from tcu.params import AdmissionParams, GearboxNominal
-from tcu.sequencer import FailReason, Phase
 
 A = AdmissionParams()
 G = GearboxNominal()

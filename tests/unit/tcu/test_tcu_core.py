@@ -6,19 +6,18 @@ import dataclasses
 
 import pytest
 
-from tcu.core import (
-    MAX_CONSECUTIVE_ABORTS,
+from dbc.enums import (
     ClutchMode,
     ClutchState,
     DriveMode,
+    EngagedGear,
+    FailReason,
+    Phase,
     RunState,
     StrategyId,
-    TcuCore,
-    TcuInputs,
-    TcuOutputs,
 )
+from tcu.core import MAX_CONSECUTIVE_ABORTS, TcuCore, TcuInputs, TcuOutputs
 from tcu.params import TcuParams
-from tcu.sequencer import GEAR_IN_TRANSIT, FailReason, Phase
 from tcu.strategies import StrategyUnavailableError
 
 P = TcuParams()
@@ -127,7 +126,7 @@ def test_a_scripted_shift_through_all_phases_with_marks_and_rail_selection() -> 
     out = s.run(1, requested_gear=5, **NEUTRAL)
     assert out.phase is Phase.SPEED_SYNC and out.shift_rail == 3
     # the finger moves to rail 3 (in transit), the speeds are already synchronized
-    out = s.run(20, requested_gear=5, **{**SYNCED, "gear_code": GEAR_IN_TRANSIT})
+    out = s.run(20, requested_gear=5, **{**SYNCED, "gear_code": EngagedGear.IN_TRANSIT})
     assert out.phase is Phase.SPEED_SYNC
     out = s.run(5, requested_gear=5, **SYNCED)
     assert out.phase is Phase.SPEED_SYNC  # select time (30 ms) not over yet

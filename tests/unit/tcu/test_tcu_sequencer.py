@@ -6,13 +6,9 @@ import dataclasses
 
 import pytest
 
+from dbc.enums import EngagedGear, FailReason, Phase
 from tcu.params import SequencerParams
 from tcu.sequencer import (
-    GEAR_BUTTING,
-    GEAR_IN_TRANSIT,
-    GEAR_NEUTRAL,
-    FailReason,
-    Phase,
     SequencerInputs,
     ShiftMarks,
     Transition,
@@ -22,6 +18,7 @@ from tcu.sequencer import (
 
 P = SequencerParams()
 F = FailReason
+G = EngagedGear
 
 
 def inp(**changes: object) -> SequencerInputs:
@@ -47,7 +44,7 @@ def inp(**changes: object) -> SequencerInputs:
 
 
 UNLOADED = {"input_torque_nm": 10.0, "clutch_capacity_nm": 20.0, "clutch_locked": False}
-NEUTRAL = {"gear_code": GEAR_NEUTRAL, "sleeve_position_mm": 0.3}
+NEUTRAL = {"gear_code": G.NEUTRAL, "sleeve_position_mm": 0.3}
 SYNCED = {"rail_ready": True, "dog_slip_max_rpm": 8.0, "time_in_phase_ms": 20}
 ENGAGED = {"gear_code": 5, "sleeve_position_mm": -7.6}
 RECOVERED = {"input_torque_nm": 790.0, "clutch_locked": True}
@@ -78,10 +75,10 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
     # PICKUP
     ("pickup, still in gear", Phase.PICKUP, UNLOADED, Transition(Phase.PICKUP)),
     ("pickup, out of gear but outside the gate", Phase.PICKUP,
-     {"gear_code": GEAR_NEUTRAL, "sleeve_position_mm": 2.0}, Transition(Phase.PICKUP)),
+     {"gear_code": G.NEUTRAL, "sleeve_position_mm": 2.0}, Transition(Phase.PICKUP)),
     ("pickup, neutral reached", Phase.PICKUP, NEUTRAL, Transition(Phase.SPEED_SYNC)),
     ("pickup, neutral reached on the other side", Phase.PICKUP,
-     {"gear_code": GEAR_NEUTRAL, "sleeve_position_mm": -0.7}, Transition(Phase.SPEED_SYNC)),
+     {"gear_code": G.NEUTRAL, "sleeve_position_mm": -0.7}, Transition(Phase.SPEED_SYNC)),
     ("pickup to neutral (target 0) ends the shift", Phase.PICKUP,
      {**NEUTRAL, "target_gear": 0}, Transition(Phase.IDLE)),
     ("pickup feedback lost", Phase.PICKUP, {"feedback_valid": False},
@@ -94,7 +91,7 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
     ("sync, in tolerance but rail not selected yet", Phase.SPEED_SYNC,
      {**NEUTRAL, **SYNCED, "rail_ready": False}, Transition(Phase.SPEED_SYNC)),
     ("sync, finger in transit", Phase.SPEED_SYNC,
-     {**NEUTRAL, **SYNCED, "gear_code": GEAR_IN_TRANSIT}, Transition(Phase.SPEED_SYNC)),
+     {**NEUTRAL, **SYNCED, "gear_code": G.IN_TRANSIT}, Transition(Phase.SPEED_SYNC)),
     ("sync, hold window not yet inside the phase", Phase.SPEED_SYNC,
      {**NEUTRAL, **SYNCED, "time_in_phase_ms": P.sync_hold_ms - 1}, Transition(Phase.SPEED_SYNC)),
     ("sync, window maximum just outside the tolerance", Phase.SPEED_SYNC,
@@ -106,9 +103,9 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
     ("sync time-out", Phase.SPEED_SYNC, {**NEUTRAL, "time_in_phase_ms": P.sync_timeout_ms},
      Transition(Phase.SAFE_STATE, F.PHASE_TIMEOUT)),
     # ENGAGE
-    ("engage, moving", Phase.ENGAGE, {"gear_code": GEAR_NEUTRAL, "sleeve_position_mm": -2.0},
+    ("engage, moving", Phase.ENGAGE, {"gear_code": G.NEUTRAL, "sleeve_position_mm": -2.0},
      Transition(Phase.ENGAGE)),
-    ("engage, butting", Phase.ENGAGE, {"gear_code": GEAR_BUTTING, "sleeve_position_mm": -3.5},
+    ("engage, butting", Phase.ENGAGE, {"gear_code": G.BUTTING, "sleeve_position_mm": -3.5},
      Transition(Phase.ENGAGE)),
     ("engage, meshed but not deep", Phase.ENGAGE, {"gear_code": 5, "sleeve_position_mm": -5.0},
      Transition(Phase.ENGAGE)),
@@ -118,7 +115,7 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
     ("engage feedback lost", Phase.ENGAGE, {"feedback_valid": False},
      Transition(Phase.SAFE_STATE, F.FEEDBACK_LOST)),
     ("engage time-out", Phase.ENGAGE,
-     {"gear_code": GEAR_BUTTING, "time_in_phase_ms": P.engage_timeout_ms},
+     {"gear_code": G.BUTTING, "time_in_phase_ms": P.engage_timeout_ms},
      Transition(Phase.SAFE_STATE, F.ENGAGE_FAILED)),
     # TORQUE_RECOVERY
     ("recovery, torque rising", Phase.TORQUE_RECOVERY, {**ENGAGED, "input_torque_nm": 500.0},
@@ -157,9 +154,9 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
     ("safe, sleeve half in: waits", Phase.SAFE_STATE,
      {"gear_code": 4, "sleeve_position_mm": 4.2}, Transition(Phase.SAFE_STATE)),
     ("safe, butting: waits", Phase.SAFE_STATE,
-     {"gear_code": GEAR_BUTTING, "sleeve_position_mm": 3.5}, Transition(Phase.SAFE_STATE)),
+     {"gear_code": G.BUTTING, "sleeve_position_mm": 3.5}, Transition(Phase.SAFE_STATE)),
     ("safe, finger between rails: waits", Phase.SAFE_STATE,
-     {"gear_code": GEAR_IN_TRANSIT, "sleeve_position_mm": 0.0}, Transition(Phase.SAFE_STATE)),
+     {"gear_code": G.IN_TRANSIT, "sleeve_position_mm": 0.0}, Transition(Phase.SAFE_STATE)),
 ]
 
 

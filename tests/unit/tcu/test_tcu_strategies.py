@@ -6,23 +6,15 @@ import dataclasses
 
 import pytest
 
+from dbc.enums import ClutchMode, ClutchState, DriveMode, Phase, StrategyId
 from tcu.params import RAD_S_PER_RPM, TcuParams
-from tcu.sequencer import SHIFT_PHASES, Phase
-from tcu.strategies import (
-    FACTORIES,
-    NAMES,
-    StrategyUnavailableError,
-    make_strategy,
-)
+from tcu.sequencer import SHIFT_PHASES
+from tcu.strategies import FACTORIES, NAMES, StrategyUnavailableError, make_strategy
 from tcu.strategies.base import (
     ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    DriveMode,
     PhaseController,
     PhaseInputs,
     ShiftContext,
-    StrategyId,
     TcuInputs,
     TorqueSplit,
 )
@@ -56,7 +48,8 @@ TARGETS = TorqueSplit(engine_torque_nm=640.0, em_torque_nm=160.0, engine_connect
                       clutch_lock_capacity_nm=860.0, drive_mode=DriveMode.HYBRID,
                       engine_needed=True)
 PREVIOUS = ActuatorCommands(engine_torque_request_nm=640.0, em_torque_request_nm=160.0,
-                            clutch_mode=ClutchMode.CAPACITY, clutch_capacity_request_nm=860.0)
+                            clutch_mode=ClutchMode.CAPACITY_CONTROL,
+                            clutch_capacity_request_nm=860.0)
 
 
 def phase_inputs(now_ms: int = 0, start_ms: int = 0, target: int = 5, **changes: object

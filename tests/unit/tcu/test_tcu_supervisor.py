@@ -6,16 +6,9 @@ import dataclasses
 
 import pytest
 
+from dbc.enums import ClutchMode, ClutchState, DriveMode, EngineOverrideMode, RunState
 from tcu.params import TcuParams
-from tcu.strategies.base import (
-    ActuatorCommands,
-    ClutchMode,
-    ClutchState,
-    DriveMode,
-    EngineOverrideMode,
-    RunState,
-    TcuInputs,
-)
+from tcu.strategies.base import ActuatorCommands, TcuInputs
 from tcu.supervisor import (
     ConnectStage,
     EngineConnect,
@@ -103,7 +96,7 @@ def test_supervisor_hybrid_commands_within_limits_and_rate() -> None:
     assert split.total_nm == pytest.approx(800.0)
     assert commands.engine_torque_request_nm == pytest.approx(640.0)
     assert commands.em_torque_request_nm == pytest.approx(160.0)
-    assert commands.clutch_mode is ClutchMode.CAPACITY
+    assert commands.clutch_mode is ClutchMode.CAPACITY_CONTROL
     assert commands.clutch_capacity_request_nm == pytest.approx(lock_capacity_nm(640.0, P))
 
 
@@ -171,7 +164,7 @@ def test_running_engine_is_speed_matched_before_locking() -> None:
     start.reset(idling, 0)
     c = start.update(idling, 800.0, 1)
     assert start.stage is ConnectStage.SYNC
-    assert c.engine_override_mode is EngineOverrideMode.SPEED
+    assert c.engine_override_mode is EngineOverrideMode.SPEED_CONTROL
     assert c.engine_speed_rpm == pytest.approx(1800.0) and c.clutch_capacity_nm == 0.0
     start.update(dataclasses.replace(idling, engine_speed_rpm=1780.0), 800.0, 200)
     assert start.stage is ConnectStage.LOCK
