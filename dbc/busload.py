@@ -32,6 +32,8 @@ from types import MappingProxyType
 import can
 from cantools.database.can import Database
 
+from dbc import j1939
+
 #: Messages left out of the control load by default: the bench's measurement
 #: stream and the lockstep protocol (DESIGN.md section 3).
 NON_CONTROL_MESSAGES: tuple[str, ...] = ("DAQ", "SIM_SYNC", "SIM_ACK")
@@ -260,9 +262,9 @@ def measured_load_from_log(
     return _measure(rows, bitrate, window_s)
 
 
-def _pgn_key(frame_id: int) -> int:
-    """Data page, PDU format and PDU specific of a 29-bit ID (priority and SA dropped)."""
-    return frame_id & 0x03FFFF00
+def _pgn_key(frame_id: int) -> tuple[int, int | None]:
+    """PGN and destination of a 29-bit ID (priority and source address dropped)."""
+    return j1939.pgn(frame_id), j1939.destination(frame_id)
 
 
 def format_table(
@@ -301,7 +303,7 @@ def format_table(
     if measured is not None:
         if lines:
             lines.append("")
-        names: dict[int, str] = {}
+        names: dict[tuple[int, int | None], str] = {}
         if db is not None:
             names = {_pgn_key(m.frame_id): m.name for m in db.messages if m.is_extended_frame}
         lines.append(

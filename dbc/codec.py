@@ -45,6 +45,7 @@ from dbc.e2e import (
 )
 from dbc.errors import EncodeError
 from dbc.health import MessageHealth
+from dbc.j1939 import source_address
 
 SignalValues = Mapping[str, float]
 
@@ -715,7 +716,7 @@ class Parser:
         if spec is None:
             route = _UNKNOWN
         else:
-            source = arbitration_id & 0xFF
+            source = source_address(arbitration_id)
             rx = self._rx.get(spec.name)
             if source in self.own_addresses:
                 route = (spec.name, rx, Reject.OWN_ECHO, None)
@@ -789,7 +790,7 @@ class Parser:
         # MessageHealth.seen (every consumed message is watched), without the call
         self.health._last[name] = now_ms
         self.accepted[name] += 1
-        return _new_tuple(Decoded, (name, arbitration_id & 0xFF, signals))
+        return _new_tuple(Decoded, (name, key[1], signals))  # key: (name, source address)
 
     def valid(self, now_ms: int, names: Iterable[str] | None = None) -> bool:
         """True when every consumed message (or each of ``names``) is alive."""

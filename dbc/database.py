@@ -26,6 +26,7 @@ from pathlib import Path
 import cantools
 from cantools.database.can import Database, Message
 
+from dbc import j1939
 from dbc.errors import ContractError
 
 #: Path of the project's DBC file, shipped inside the package.
@@ -72,7 +73,7 @@ class MessageSpec:
 
     def frame_id(self, source_address: int) -> int:
         """29-bit identifier of this message sent from ``source_address``."""
-        return (self.message.frame_id & ~0xFF) | (source_address & 0xFF)
+        return j1939.frame_id(self.priority, self.pgn, source_address, self.destination)
 
 
 def _lookup_key(pgn: int, destination: int | None) -> int:
@@ -128,13 +129,8 @@ class Contract:
 
         :returns: the spec, or ``None`` for an ID the DBC does not define.
         """
-        pdu_format = (arbitration_id >> 16) & 0xFF
-        data_page = (arbitration_id >> 24) & 0x3
-        if pdu_format < 240:  # PDU1: PS is the destination address
-            pgn = (data_page << 16) | (pdu_format << 8)
-            return self._by_key.get(_lookup_key(pgn, (arbitration_id >> 8) & 0xFF))
-        pgn = (arbitration_id >> 8) & 0x3FFFF
-        return self._by_key.get(pgn)
+        key = _lookup_key(j1939.pgn(arbitration_id), j1939.destination(arbitration_id))
+        return self._by_key.get(key)
 
     def sent_by(self, node: str) -> tuple[MessageSpec, ...]:
         """Messages whose DBC senders include ``node``."""
@@ -169,15 +165,6 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
     if not message.is_extended_frame:
         raise ContractError(f"{message.name}: every frame of the contract is 29-bit J1939")
     frame_id = message.frame_id
-    priority = (frame_id >> 26) & 0x7
-    pdu_format = (frame_id >> 16) & 0xFF
-    data_page = (frame_id >> 24) & 0x3
-    if pdu_format < 240:
-        pgn = (data_page << 16) | (pdu_format << 8)
-        destination: int | None = (frame_id >> 8) & 0xFF
-    else:
-        pgn = (frame_id >> 8) & 0x3FFFF
-        destination = None
     if message.cycle_time is None:
         raise ContractError(f"{message.name} has no GenMsgCycleTime")
     attrs = message.dbc.attributes if message.dbc is not None else {}
@@ -204,10 +191,10 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
     return MessageSpec(
         name=message.name,
         message=message,
-        priority=priority,
-        pgn=pgn,
-        destination=destination,
-        default_source=frame_id & 0xFF,
+        priority=j1939.priority(frame_id),
+        pgn=j1939.pgn(frame_id),
+        destination=j1939.destination(frame_id),
+        default_source=j1939.source_address(frame_id),
         senders=tuple(message.senders),
         cycle_ms=int(message.cycle_time),
         e2e=e2e,

@@ -19,6 +19,7 @@ import can
 from dbc.database import Contract
 from dbc.enums import AckKind, SimState
 from dbc.errors import LockstepError
+from dbc.j1939 import pgn, source_address
 from dbc.runtime.bus_io import TRANSPORT_ERRORS, own_addresses, recv_counting_errors
 from dbc.runtime.node import Node
 from dbc.runtime.sim_protocol import (
@@ -68,7 +69,7 @@ class LockstepMaster:
         self._due: tuple[frozenset[str], ...] | None = None  # set by run()
 
     def _handle(self, msg: can.Message, now_ms: int) -> tuple[str, int, AckKind] | None:
-        if msg.arbitration_id & 0xFF in self.own:
+        if source_address(msg.arbitration_id) in self.own:
             return None
         self.stats.frames_received += 1
         self.node.receive(msg, now_ms)
@@ -164,6 +165,7 @@ class LockstepMaster:
         stats, stop, sim, bus, monotonic = self.stats, self.stop, self.sim, self.bus, time.monotonic
         recv, receive, read_ack, own = bus.recv, self.node.receive, sim.read_ack, self.own
         ack_pgn, ack_length = sim.ack_pgn, sim.ack_length
+        source_of, pgn_of = source_address, pgn
         start = monotonic()
         deadline = start + self.timeout_s
         resend_at = start + SYNC_RESEND_S
@@ -194,11 +196,11 @@ class LockstepMaster:
                 continue
             # _handle, inline: one iteration per frame heard
             arbitration_id = msg.arbitration_id
-            if arbitration_id & 0xFF in own:
+            if source_of(arbitration_id) in own:
                 continue
             stats.frames_received += 1
             receive(msg, tick)
-            if (arbitration_id >> 8) & 0x3FFFF == ack_pgn and msg.dlc == ack_length:
+            if msg.dlc == ack_length and pgn_of(arbitration_id) == ack_pgn:  # sim.is_ack
                 try:
                     name, acked, kind = read_ack(msg)
                 except ValueError:  # an unknown SimAckKind: not an acknowledgement
@@ -262,14 +264,14 @@ class LockstepParticipant:
     def _deliver_peer(self, msg: can.Message) -> None:
         """Hold a peer's frame until its SIM_ACK says which tick it belongs to."""
         arbitration_id = msg.arbitration_id
-        source = arbitration_id & 0xFF
+        source = source_address(arbitration_id)
         holding = self._held
         batch = holding.get(source)
         if batch is None:
             batch = holding[source] = []
         batch.append(msg)
         sim = self.sim
-        if (arbitration_id >> 8) & 0x3FFFF != sim.ack_pgn or msg.dlc != sim.ack_length:
+        if msg.dlc != sim.ack_length or pgn(arbitration_id) != sim.ack_pgn:
             return  # not its SIM_ACK (sim.is_ack)
         del holding[source]
         try:
@@ -318,6 +320,7 @@ class LockstepParticipant:
         recv, send, receive, monotonic = bus.recv, bus.send, node.receive, time.monotonic
         own, peers, period, timeout_s = self.own, self._peers, self.period_ms, self.timeout_s
         sync_pgn, sync_length = sim.sync_pgn, sim.sync_length
+        source_of, pgn_of = source_address, pgn
         try:
             while True:
                 now = monotonic()
@@ -354,11 +357,11 @@ class LockstepParticipant:
                     self._check_watchdog()
                     continue
                 arbitration_id = msg.arbitration_id
-                source = arbitration_id & 0xFF
+                source = source_of(arbitration_id)
                 if source in own:
                     continue
                 stats.frames_received += 1
-                if (arbitration_id >> 8) & 0x3FFFF != sync_pgn or msg.dlc != sync_length:
+                if msg.dlc != sync_length or pgn_of(arbitration_id) != sync_pgn:  # sim.is_sync
                     if source in peers:
                         self._deliver_peer(msg)
                     else:

@@ -9,6 +9,7 @@ from collections.abc import Callable
 import can
 
 from dbc.database import Contract
+from dbc.j1939 import source_address
 from dbc.runtime.bus_io import TRANSPORT_ERRORS, own_addresses
 from dbc.runtime.gc_policy import SlackCollector, automatic_gc_off
 from dbc.runtime.node import TICK_S, Node
@@ -82,12 +83,13 @@ class RealtimeLoop:
 
     def _drain(self, now_ms: int, until: float | None = None) -> None:
         """Hand over the queued frames (as long as ``clock() < until``, if given)."""
-        stats, own, receive, recv, clock = (
+        stats, own, receive, recv, clock, source_of = (
             self.stats,
             self.own,
             self.node.receive,
             self.bus.recv,
             self.clock,
+            source_address,
         )
         while until is None or clock() < until:
             try:
@@ -97,7 +99,7 @@ class RealtimeLoop:
                 continue
             if msg is None:
                 return
-            if msg.arbitration_id & 0xFF in own:
+            if source_of(msg.arbitration_id) in own:
                 continue
             stats.frames_received += 1
             receive(msg, now_ms)

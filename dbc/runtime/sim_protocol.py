@@ -16,6 +16,7 @@ import can
 from dbc.codec import BitLayout, Packer, extended_frame
 from dbc.database import Contract
 from dbc.enums import AckKind, SimState
+from dbc.j1939 import pgn, source_address
 
 LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (DESIGN.md 4)
 JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up included)
@@ -105,10 +106,10 @@ class SimFrames:
         return self._pack_ack(tick, kind)
 
     def is_sync(self, msg: can.Message) -> bool:
-        return (msg.arbitration_id >> 8) & 0x3FFFF == self.sync_pgn and msg.dlc == self.sync_length
+        return pgn(msg.arbitration_id) == self.sync_pgn and msg.dlc == self.sync_length
 
     def is_ack(self, msg: can.Message) -> bool:
-        return (msg.arbitration_id >> 8) & 0x3FFFF == self.ack_pgn and msg.dlc == self.ack_length
+        return pgn(msg.arbitration_id) == self.ack_pgn and msg.dlc == self.ack_length
 
     def read_sync(self, msg: can.Message) -> tuple[int, SimState]:
         """Tick and state of a SIM_SYNC. :raises ValueError: an unknown SimState."""
@@ -128,7 +129,7 @@ class SimFrames:
             kind = _ACK_KINDS[(acc >> kind_start) & kind_mask]
         except KeyError:
             raise ValueError(f"unknown SimAckKind {(acc >> kind_start) & kind_mask}") from None
-        source = msg.arbitration_id & 0xFF
+        source = source_address(msg.arbitration_id)
         node = self.contract.node_by_address.get(source, f"0x{source:02X}")
         return node, (acc >> tick_start) & tick_mask, kind
 
