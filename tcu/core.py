@@ -29,18 +29,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field, replace
 
-from dbc.enums import (
-    ClutchMode,
-    ClutchState,
-    DriveMode,
-    EmMode,
-    EngagedGear,
-    EngineOverrideMode,
-    FailReason,
-    Phase,
-    RunState,
-    StrategyId,
-)
+from dbc.enums import ClutchState, DriveMode, EngagedGear, FailReason, Phase, RunState, StrategyId
 from tcu.admission import Admission, AdmissionInputs, admit
 from tcu.blocks import clamp
 from tcu.params import TcuParams
@@ -52,18 +41,18 @@ from tcu.sequencer import (
     mark_of,
     next_phase,
 )
-from tcu.strategies import make_strategy
-from tcu.strategies.base import (
+from tcu.signals import (
     ActuatorCommands,
     PhaseInputs,
     ShiftContext,
-    Strategy,
     TcuInputs,
     TorqueSplit,
     dog_slip_rpm,
     engine_running,
     input_torque_estimate_nm,
 )
+from tcu.strategies.base import Strategy
+from tcu.strategies.registry import make_strategy
 from tcu.supervisor import Supervisor
 
 #: Consecutive aborted shifts after which the TCU waits for a new request.
@@ -113,22 +102,9 @@ class ShiftRecord:
 class TcuOutputs:
     """Commands and status of one tick, in physical units."""
 
-    # TSC1
-    engine_override_mode: EngineOverrideMode = EngineOverrideMode.TORQUE_CONTROL
-    engine_torque_request_nm: float = 0.0
-    engine_speed_request_rpm: float = 0.0
-    # MG1_CMD
-    em_mode: EmMode = EmMode.TORQUE
-    em_torque_request_nm: float = 0.0
-    em_speed_request_rpm: float = 0.0
-    # CLU_CMD
-    clutch_mode: ClutchMode = ClutchMode.OPEN
-    clutch_force_request_n: float = 0.0
-    clutch_capacity_request_nm: float = 0.0
-    # SAC_CMD
-    shift_motor_voltage_v: float = 0.0
-    shift_motor_enable: bool = False
-    #: Rail to select, 1..4 (SacRailSelect 0..3).
+    #: TSC1, MG1_CMD, CLU_CMD and SAC_CMD (but the rail).
+    commands: ActuatorCommands = field(default_factory=ActuatorCommands)
+    #: SAC_CMD: rail to select, 1..4 (SacRailSelect 0..3).
     shift_rail: int = 1
     # TCU_STAT
     phase: Phase = Phase.IDLE
@@ -161,7 +137,7 @@ class TcuCore:
 
     :param params: TCU parameters (defaults if ``None``).
     :param strategy_name: ``none`` or ``pid`` (``imsr``: a later issue).
-    :raises tcu.strategies.StrategyUnavailableError: for an unknown or unbuilt strategy.
+    :raises tcu.strategies.registry.StrategyUnavailableError: for an unknown or unbuilt strategy.
     """
 
     def __init__(
@@ -480,17 +456,7 @@ class TcuCore:
         slip_pct = clamp((n_e - n_in) / n_e * 100.0, 0.0, 100.0) if n_e > 1.0 else 0.0
         last = self._log[-1] if self._log else None
         return TcuOutputs(
-            engine_override_mode=c.engine_override_mode,
-            engine_torque_request_nm=c.engine_torque_request_nm,
-            engine_speed_request_rpm=c.engine_speed_request_rpm,
-            em_mode=c.em_mode,
-            em_torque_request_nm=c.em_torque_request_nm,
-            em_speed_request_rpm=c.em_speed_request_rpm,
-            clutch_mode=c.clutch_mode,
-            clutch_force_request_n=c.clutch_force_request_n,
-            clutch_capacity_request_nm=c.clutch_capacity_request_nm,
-            shift_motor_voltage_v=c.shift_motor_voltage_v,
-            shift_motor_enable=c.shift_motor_enable,
+            commands=c,
             shift_rail=self._rail,
             phase=self.phase,
             phase_changed=self.phase is not old_phase,
@@ -522,12 +488,4 @@ class TcuCore:
         )
 
 
-__all__ = [
-    "MAX_CONSECUTIVE_ABORTS",
-    "ActuatorCommands",
-    "FaultFlags",
-    "ShiftRecord",
-    "TcuCore",
-    "TcuInputs",
-    "TcuOutputs",
-]
+__all__ = ["MAX_CONSECUTIVE_ABORTS", "FaultFlags", "ShiftRecord", "TcuCore", "TcuOutputs"]

@@ -37,7 +37,7 @@ import numpy as np
 
 from dbc.enums import ClutchMode, EmMode, EngineOverrideMode
 from tcu.core import TcuOutputs
-from tcu.strategies.base import TcuInputs
+from tcu.signals import ActuatorCommands, TcuInputs
 
 RAD_S_PER_RPM = math.pi / 30.0
 #: the engine request of the slip loop stays in this band, Nm (0: no drag requested;
@@ -194,13 +194,15 @@ class ExcitationCore:
         gear = inputs.gear_code if 1 <= inputs.gear_code <= 8 else 0
         engine, capacity, em = (float(v) for v in self._request)
         return TcuOutputs(
-            engine_override_mode=EngineOverrideMode.TORQUE_CONTROL,
-            engine_torque_request_nm=engine,
-            em_mode=EmMode.TORQUE,
-            em_torque_request_nm=em,
-            clutch_mode=ClutchMode.CAPACITY_CONTROL,
-            clutch_capacity_request_nm=max(capacity, 0.0),
-            shift_motor_enable=False,
+            commands=ActuatorCommands(
+                engine_override_mode=EngineOverrideMode.TORQUE_CONTROL,
+                engine_torque_request_nm=engine,
+                em_mode=EmMode.TORQUE,
+                em_torque_request_nm=em,
+                clutch_mode=ClutchMode.CAPACITY_CONTROL,
+                clutch_capacity_request_nm=max(capacity, 0.0),
+                shift_motor_enable=False,
+            ),
             selected_gear=gear,
             current_gear=gear,
             driveline_engaged=gear != 0,

@@ -40,8 +40,10 @@ from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import CanNode
 from tcu.core import TcuCore, TcuOutputs
+from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
-from tcu.strategies.base import TcuInputs
+from tcu.signals import TcuInputs
+from tcu.strategies import imsr
 
 CONSUMES = (
     "EEC1",
@@ -167,9 +169,6 @@ class TcuNode(CanNode):
         self.strategy = strategy
         built = None
         if strategy == "imsr" and predictor is not None:
-            from tcu.imsr_params import ImsrParams
-            from tcu.strategies import imsr
-
             built = imsr.build(params or TcuParams(), ImsrParams(predictor_path=predictor))
         self.core: Core = core if core is not None else TcuCore(params, strategy, strategy=built)
         self.reference_torque_nm = contract.reference_torque_nm()
@@ -231,16 +230,17 @@ class TcuNode(CanNode):
 
     # ------------------------------------------------------------ builders
     def _signals(self, name: str, o: TcuOutputs) -> dict[str, float]:
+        c = o.commands
         if name == "TSC1":
-            whole, frac = split_percent(o.engine_torque_request_nm, self.reference_torque_nm)
+            whole, frac = split_percent(c.engine_torque_request_nm, self.reference_torque_nm)
             return {
-                "EngOverrideCtrlMode": int(o.engine_override_mode),
+                "EngOverrideCtrlMode": int(c.engine_override_mode),
                 "EngRqedSpeedCtrlConditions": int(
                     SpeedControlCondition.TRANSIENT_DRIVELINE_DISENGAGED
                 ),
                 # high: the transmission's override
                 "OverrideCtrlModePriority": int(OverridePriority.HIGH),
-                "EngRqedSpeed_SpeedLimit": max(0.0, o.engine_speed_request_rpm),
+                "EngRqedSpeed_SpeedLimit": max(0.0, c.engine_speed_request_rpm),
                 "EngRqedTorque_TorqueLimit": whole,
                 "TSC1TransRate": int(Tsc1TransmissionRate.STANDARD_RATE10MS),
                 "TSC1CtrlPurpose": int(Tsc1ControlPurpose.TEMPORARY_POWER_TRAIN_CONTROL),
@@ -248,21 +248,21 @@ class TcuNode(CanNode):
             }
         if name == "MG1_CMD":
             return {
-                "Mg1Mode": int(o.em_mode),
-                "Mg1TorqueReq": o.em_torque_request_nm,
-                "Mg1SpeedReq": o.em_speed_request_rpm,
+                "Mg1Mode": int(c.em_mode),
+                "Mg1TorqueReq": c.em_torque_request_nm,
+                "Mg1SpeedReq": c.em_speed_request_rpm,
             }
         if name == "CLU_CMD":
             return {
-                "CluMode": int(o.clutch_mode),
-                "CluForceReq": o.clutch_force_request_n,
-                "CluCapacityReq": o.clutch_capacity_request_nm,
+                "CluMode": int(c.clutch_mode),
+                "CluForceReq": c.clutch_force_request_n,
+                "CluCapacityReq": c.clutch_capacity_request_nm,
             }
         if name == "SAC_CMD":
             return {
-                "SacMotorVoltage": o.shift_motor_voltage_v,
+                "SacMotorVoltage": c.shift_motor_voltage_v,
                 "SacEnable": int(
-                    ActuatorEnable.ENABLED if o.shift_motor_enable else ActuatorEnable.DISABLED
+                    ActuatorEnable.ENABLED if c.shift_motor_enable else ActuatorEnable.DISABLED
                 ),
                 "SacRailSelect": max(0, o.shift_rail - 1),
             }

@@ -1,7 +1,7 @@
 """Torque supervisor: the driver's demand to engine and EM torque, outside shifts.
 
 Every tick the supervisor turns BENCH_CTRL's driver demand (Nm at the gearbox input,
-rate limited like a pedal filter) into a :class:`~tcu.strategies.base.TorqueSplit`:
+rate limited like a pedal filter) into a :class:`~tcu.signals.TorqueSplit`:
 
 * **EV**: the EM delivers the demand within its torque, power and battery limits; the
   engine is disconnected (clutch open, TSC1 torque 0: an engine still running idles).
@@ -39,7 +39,7 @@ from enum import Enum
 from dbc.enums import ClutchMode, ClutchState, DriveMode, EngineOverrideMode, RunState
 from tcu.blocks import Ramp, RateLimiter, clamp
 from tcu.params import TcuParams
-from tcu.strategies.base import (
+from tcu.signals import (
     ActuatorCommands,
     TcuInputs,
     TorqueSplit,

@@ -47,7 +47,7 @@ from plant_node.config import PlantConfig
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
 from tcu.params import PidGains, TcuParams
-from tcu.strategies.base import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
+from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
 from tcu.strategies.pid import PositionPid, SpeedPid, SpeedSyncPid
 
 TICK_S = 1e-3

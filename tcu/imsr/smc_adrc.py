@@ -30,7 +30,8 @@ from tcu.imsr.eso import ExtendedStateObserver, MotorModel, motor_model
 from tcu.imsr.sync_lq import LqSpeedControl
 from tcu.imsr_params import EsoGains, ImsrParams, SmcCalibration
 from tcu.params import TcuParams
-from tcu.strategies.base import ActuatorCommands, PhaseController, PhaseInputs
+from tcu.signals import ActuatorCommands, PhaseInputs
+from tcu.strategies.base import PhaseController
 
 
 def zoh_matrices(model: MotorModel, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

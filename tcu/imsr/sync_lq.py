@@ -31,8 +31,8 @@ from dataclasses import dataclass
 
 from tcu.imsr_params import ImsrParams, SyncLqCalibration
 from tcu.params import RAD_S_PER_RPM, TcuParams
-from tcu.strategies.base import ActuatorCommands, PhaseController, PhaseInputs
-from tcu.strategies.none import sync_reference_rpm
+from tcu.signals import ActuatorCommands, PhaseInputs, sync_reference_rpm
+from tcu.strategies.base import PhaseController
 from tcu.supervisor import torque_limits
 
 

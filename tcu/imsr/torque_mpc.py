@@ -38,28 +38,25 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
 from tcu.blocks import clamp
+from tcu.identify import PredictorSet
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import RAD_S_PER_RPM, TcuParams
-from tcu.strategies.base import (
+from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
+from tcu.signals import (
     ActuatorCommands,
-    PhaseController,
     PhaseInputs,
     TcuInputs,
     engine_running,
     input_torque_estimate_nm,
 )
-from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
+from tcu.strategies.base import PhaseController
 from tcu.supervisor import torque_limits
-
-if TYPE_CHECKING:
-    from tcu.identify import PredictorSet
 
 _INF = 1e30
 

@@ -2,8 +2,7 @@
 
 * TORQUE_UNLOAD and TORQUE_RECOVERY: data-driven MPC (:mod:`tcu.imsr.torque_mpc`)
   when the predictor file (:func:`tcu.identify.load_predictors`) loads, else the
-  ramps of ``none``
-  (:class:`tcu.strategies.none.TorqueUnloadRamps`, ``TorqueRecoveryRamps``);
+  ramps of ``none`` (:class:`tcu.ramps.TorqueUnloadRamps`, ``TorqueRecoveryRamps``);
 * PICKUP and ENGAGE: sliding-mode ADRC on the extended state observer
   (:mod:`tcu.imsr.smc_adrc`);
 * SPEED_SYNC: LQ P control with disturbance observer (:mod:`tcu.imsr.sync_lq`), which
@@ -21,8 +20,8 @@ from tcu.imsr.sync_lq import LqSpeedControl, SpeedSyncLq
 from tcu.imsr.torque_mpc import build_torque_controllers
 from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
+from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
 from tcu.strategies.base import PhaseController, Strategy
-from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
 
 _LOG = logging.getLogger(__name__)
 

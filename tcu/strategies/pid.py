@@ -20,8 +20,9 @@ from __future__ import annotations
 from dbc.enums import Phase, StrategyId
 from tcu.blocks import Pid, RateLimiter
 from tcu.params import RAD_S_PER_RPM, PidGains, TcuParams
-from tcu.strategies.base import ActuatorCommands, PhaseController, PhaseInputs, Strategy
-from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps, sync_reference_rpm
+from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
+from tcu.signals import ActuatorCommands, PhaseInputs, sync_reference_rpm
+from tcu.strategies.base import PhaseController, Strategy
 from tcu.supervisor import torque_limits
 
 

@@ -35,9 +35,10 @@ from plant_node.config import PlantConfig
 from plant_node.gearbox import GearState
 from plant_node.params import PlantParams
 from plant_node.plant import Plant, PlantCommands, PlantMeasurements
-from tcu.core import TcuCore, TcuInputs, TcuOutputs
+from tcu.core import TcuCore, TcuOutputs
 from tcu.params import TcuParams
 from tcu.sequencer import ShiftMarks
+from tcu.signals import TcuInputs
 
 CONTRACT = database.load()
 REFERENCE_TORQUE_NM = CONTRACT.reference_torque_nm()
@@ -131,19 +132,20 @@ def alive(last_seen: int | None, name: str, now_ms: int) -> bool:
 
 def plant_commands(out: TcuOutputs) -> dict[str, dict[str, object]]:
     """PlantCommands fields per command message."""
-    mode = out.clutch_mode
-    force = out.clutch_force_request_n if mode is ClutchMode.FORCE_CONTROL else 0.0
-    capacity = out.clutch_capacity_request_nm if mode is ClutchMode.CAPACITY_CONTROL else 0.0
+    c = out.commands
+    mode = c.clutch_mode
+    force = c.clutch_force_request_n if mode is ClutchMode.FORCE_CONTROL else 0.0
+    capacity = c.clutch_capacity_request_nm if mode is ClutchMode.CAPACITY_CONTROL else 0.0
     return {
         "TSC1": {
-            "engine_override_mode": out.engine_override_mode,
-            "engine_torque_request_nm": j1939_torque_nm(out.engine_torque_request_nm),
-            "engine_speed_request_rpm": quantize(max(out.engine_speed_request_rpm, 0.0), 0.125),
+            "engine_override_mode": c.engine_override_mode,
+            "engine_torque_request_nm": j1939_torque_nm(c.engine_torque_request_nm),
+            "engine_speed_request_rpm": quantize(max(c.engine_speed_request_rpm, 0.0), 0.125),
         },
         "MG1_CMD": {
-            "em_mode": out.em_mode,
-            "em_torque_request_nm": quantize(out.em_torque_request_nm, 0.1),
-            "em_speed_request_rpm": quantize(out.em_speed_request_rpm, 0.125),
+            "em_mode": c.em_mode,
+            "em_torque_request_nm": quantize(c.em_torque_request_nm, 0.1),
+            "em_speed_request_rpm": quantize(c.em_speed_request_rpm, 0.125),
         },
         "CLU_CMD": {
             "clutch_mode": mode,
@@ -151,10 +153,10 @@ def plant_commands(out: TcuOutputs) -> dict[str, dict[str, object]]:
             "clutch_capacity_request_nm": quantize(capacity, 0.1),
         },
         "SAC_CMD": {
-            "shift_motor_voltage_v": quantize(out.shift_motor_voltage_v, 0.01)
-            if out.shift_motor_enable
+            "shift_motor_voltage_v": quantize(c.shift_motor_voltage_v, 0.01)
+            if c.shift_motor_enable
             else 0.0,
-            "shift_actuator_enable": out.shift_motor_enable,
+            "shift_actuator_enable": c.shift_motor_enable,
             "shift_rail": out.shift_rail,
         },
     }
@@ -321,8 +323,8 @@ def test_feedback_timeout_mid_shift_ends_in_safe_state(strategy: str) -> None:
     # in the safe state: zero torque, clutch open, no engagement attempt
     out = bench.run(100)
     assert out.phase is Phase.SAFE_STATE
-    assert out.engine_torque_request_nm == 0.0 and out.em_torque_request_nm == 0.0
-    assert out.clutch_mode is ClutchMode.OPEN
+    assert out.commands.engine_torque_request_nm == 0.0 and out.commands.em_torque_request_nm == 0.0
+    assert out.commands.clutch_mode is ClutchMode.OPEN
     m = bench.plant.measurements()
     assert m.engaged_gear == 0 and abs(m.sleeve_position_mm) < 3.0
     record = bench.core.shift_log[-1]
@@ -361,7 +363,8 @@ def test_ev_to_hybrid_outside_a_shift_starts_and_connects_the_engine() -> None:
         BenchRequest(requested_gear=4, drive_mode=DriveMode.EV, demand_nm=400.0),
     )
     out = bench.trace.outputs[-1]
-    assert out.drive_mode is DriveMode.EV and out.em_torque_request_nm == pytest.approx(400.0)
+    assert out.drive_mode is DriveMode.EV
+    assert out.commands.em_torque_request_nm == pytest.approx(400.0)
     bench.request.drive_mode = DriveMode.HYBRID
     out = bench.run(1500, until=lambda o: o.drive_mode is DriveMode.HYBRID)
     assert out.drive_mode is DriveMode.HYBRID and bench.tick < 600 + 1000

@@ -23,7 +23,7 @@ from tcu.identify import (
     save_predictors,
 )
 from tcu.imsr_params import TorqueMpcCalibration
-from tcu.strategies.base import TcuInputs
+from tcu.signals import TcuInputs
 
 
 def _linear_records(n: int = 800, seed: int = 0) -> dict[str, Record]:
@@ -82,15 +82,16 @@ def test_excitation_core_timing_levels_and_modes() -> None:
     assert np.all(np.diff(changes) >= 2)
     inputs = TcuInputs(gear_code=5, engine_speed_rpm=1200.0, input_shaft_speed_rpm=1200.0)
     outs = [core.update(inputs, t) for t in range(core.end_ms + 10)]
-    first = outs[op.settle_ms]
+    first = outs[op.settle_ms].commands
     assert first.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
     assert first.clutch_mode is ClutchMode.CAPACITY_CONTROL and not first.shift_motor_enable
     assert first.engine_torque_request_nm == pytest.approx(
         op.engine_nm + op.engine_amp_nm * levels[0, 0])
     assert first.em_torque_request_nm == pytest.approx(op.em_nm + op.em_amp_nm * levels[0, 2])
     # held between samples, centre again after the excitation
-    assert outs[op.settle_ms + 4].engine_torque_request_nm == first.engine_torque_request_nm
-    assert outs[-1].engine_torque_request_nm == op.engine_nm
+    held = outs[op.settle_ms + 4].commands
+    assert held.engine_torque_request_nm == first.engine_torque_request_nm
+    assert outs[-1].commands.engine_torque_request_nm == op.engine_nm
     assert [s.t_ms for s in core.samples] == core.sample_times_ms()
     with pytest.raises(ValueError, match="duration"):
         ExcitationCore(op, 0.0, seed=0)

@@ -14,9 +14,9 @@ from tcu.imsr.torque_mpc import (
 )
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import TcuParams
+from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
+from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
 from tcu.strategies import imsr
-from tcu.strategies.base import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
-from tcu.strategies.none import TorqueRecoveryRamps, TorqueUnloadRamps
 
 
 def test_jerk_bound_as_input_torque_rate() -> None:

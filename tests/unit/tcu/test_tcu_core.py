@@ -16,9 +16,10 @@ from dbc.enums import (
     RunState,
     StrategyId,
 )
-from tcu.core import MAX_CONSECUTIVE_ABORTS, TcuCore, TcuInputs, TcuOutputs
+from tcu.core import MAX_CONSECUTIVE_ABORTS, TcuCore, TcuOutputs
 from tcu.params import TcuParams
-from tcu.strategies import StrategyUnavailableError
+from tcu.signals import TcuInputs
+from tcu.strategies.registry import StrategyUnavailableError
 
 P = TcuParams()
 SQ = P.sequencer
@@ -83,8 +84,8 @@ def test_start_up_without_any_message_is_safe() -> None:
     out = core.update(TcuInputs(), 0)
     assert out.phase is Phase.IDLE and not out.shift_in_process
     assert out.faults.feedback_timeout and out.faults.bench_timeout
-    assert out.engine_torque_request_nm == 0.0 and out.em_torque_request_nm == 0.0
-    assert out.clutch_mode is ClutchMode.OPEN and not out.shift_motor_enable
+    assert out.commands.engine_torque_request_nm == 0.0 and out.commands.em_torque_request_nm == 0.0
+    assert out.commands.clutch_mode is ClutchMode.OPEN and not out.commands.shift_motor_enable
 
 
 def test_steady_driving_status() -> None:
@@ -95,7 +96,8 @@ def test_steady_driving_status() -> None:
     assert out.drive_mode is DriveMode.HYBRID and out.driveline_engaged
     assert out.current_gear == out.selected_gear == 4 and out.shift_rail == 2
     assert out.actual_ratio == pytest.approx(1830.0 / 654.0)
-    assert out.engine_torque_request_nm + out.em_torque_request_nm == pytest.approx(800.0)
+    c = out.commands
+    assert c.engine_torque_request_nm + c.em_torque_request_nm == pytest.approx(800.0)
     assert out.clutch_slip_pct == 0.0
 
 
@@ -122,7 +124,7 @@ def test_a_scripted_shift_through_all_phases_with_marks_and_rail_selection() -> 
     assert out.selected_gear == 5 and out.marks.t0_ms == t0
     out = s.run(3, requested_gear=5, **UNLOADED)
     assert out.phase is Phase.PICKUP and out.marks.t1_ms == t0 + 1
-    assert out.shift_rail == 2 and out.shift_motor_enable
+    assert out.shift_rail == 2 and out.commands.shift_motor_enable
     out = s.run(1, requested_gear=5, **NEUTRAL)
     assert out.phase is Phase.SPEED_SYNC and out.shift_rail == 3
     # the finger moves to rail 3 (in transit), the speeds are already synchronized
@@ -164,16 +166,16 @@ def test_feedback_loss_mid_shift_goes_to_the_safe_state_and_resumes() -> None:
     assert out.phase is Phase.SAFE_STATE and out.phase_changed
     assert out.fail_reason is FailReason.FEEDBACK_LOST
     assert out.faults.safe_state and out.faults.feedback_timeout and out.faults.shift_aborted
-    assert out.engine_torque_request_nm == 0.0 and out.em_torque_request_nm == 0.0
-    assert out.clutch_mode is ClutchMode.OPEN
+    assert out.commands.engine_torque_request_nm == 0.0 and out.commands.em_torque_request_nm == 0.0
+    assert out.commands.clutch_mode is ClutchMode.OPEN
     # the sleeve is still in gear at 8 mm: held, never pushed
-    assert not out.shift_motor_enable
+    assert not out.commands.shift_motor_enable
     record = s.core.shift_log[-1]
     assert not record.completed and record.reason is FailReason.FEEDBACK_LOST
     # half way out: returned towards neutral (positive side: negative voltage)
     out = s.run(5, requested_gear=5, **{**UNLOADED, "gear_code": 4, "sleeve_position_mm": 4.0,
                                         "shift_motor_angle_rad": P.plant.sleeve.angle_rad(4.0)})
-    assert out.shift_motor_enable and out.shift_motor_voltage_v < 0.0
+    assert out.commands.shift_motor_enable and out.commands.shift_motor_voltage_v < 0.0
     # back in neutral, feedback valid: resumes after resume_after_ms, then shifts again
     out = s.run(SQ.resume_after_ms - 10, requested_gear=5, **NEUTRAL)
     assert out.phase is Phase.SAFE_STATE and out.fail_reason is FailReason.FEEDBACK_LOST

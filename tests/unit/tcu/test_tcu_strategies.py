@@ -8,24 +8,13 @@ import pytest
 
 from dbc.enums import ClutchMode, ClutchState, DriveMode, Phase, StrategyId
 from tcu.params import RAD_S_PER_RPM, TcuParams
+from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
 from tcu.sequencer import SHIFT_PHASES
-from tcu.strategies import FACTORIES, NAMES, StrategyUnavailableError, make_strategy
-from tcu.strategies.base import (
-    ActuatorCommands,
-    PhaseController,
-    PhaseInputs,
-    ShiftContext,
-    TcuInputs,
-    TorqueSplit,
-)
-from tcu.strategies.none import (
-    EngageProfile,
-    PickupProfile,
-    SyncPulse,
-    TorqueRecoveryRamps,
-    TorqueUnloadRamps,
-)
+from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
+from tcu.strategies.base import PhaseController
+from tcu.strategies.none import EngageProfile, PickupProfile, SyncPulse
 from tcu.strategies.pid import PositionPid, SpeedPid
+from tcu.strategies.registry import FACTORIES, NAMES, StrategyUnavailableError, make_strategy
 
 P = TcuParams()
 SLEEVE = P.plant.sleeve

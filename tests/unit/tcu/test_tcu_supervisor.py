@@ -8,7 +8,7 @@ import pytest
 
 from dbc.enums import ClutchMode, ClutchState, DriveMode, EngineOverrideMode, RunState
 from tcu.params import TcuParams
-from tcu.strategies.base import ActuatorCommands, TcuInputs
+from tcu.signals import ActuatorCommands, TcuInputs
 from tcu.supervisor import (
     ConnectStage,
     EngineConnect,
