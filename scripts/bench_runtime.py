@@ -22,6 +22,7 @@ rounds and reported as the median over them, with the range.
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import os
 import platform
@@ -30,16 +31,33 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from types import ModuleType
 
 import can
 
 from dbc import database
 from dbc.database import SIM_MESSAGES
-from dbc.demo import ROLES, ScheduleNode
 from dbc.runtime import AckKind, Schedule, SimState, default_participants, run_inproc
 from dbc.transport import open_bus, private_udp_endpoint, resolve
 
 ROLE_ORDER = ("tcu", "bench", "plant")  # participants first: the plant waits for them
+#: the stand-in nodes (plant, TCU, bench) of the runtime tests
+DEMO_NODES = Path(__file__).resolve().parents[1] / "tests" / "support" / "demo_nodes.py"
+
+
+def _load_demo_nodes() -> ModuleType:
+    """tests/support/demo_nodes.py, loaded from its file (it is no installed module)."""
+    spec = importlib.util.spec_from_file_location("demo_nodes", DEMO_NODES)
+    if spec is None or spec.loader is None:
+        raise SystemExit(f"cannot load {DEMO_NODES}")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+demo_nodes = _load_demo_nodes()
+ROLES, ScheduleNode = demo_nodes.ROLES, demo_nodes.ScheduleNode
 
 
 def _prebuilt(role: str) -> tuple[Schedule, dict[str, can.Message], int]:
@@ -165,9 +183,9 @@ def _late(samples: list[float]) -> dict[str, float]:
 
 def runtime_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[str, float]:
     """The real runtime (codec, E2E, health) running one role."""
-    from dbc.demo import run_role
-
-    stats = run_role(role, ticks, "udp_multicast", group, port, clock, None, fixed_content=True)[0]
+    stats = demo_nodes.run_role(
+        role, ticks, "udp_multicast", group, port, clock, None, fixed_content=True
+    )[0]
     out = {
         "wall_s": stats.wall_s,
         "rtf": stats.rtf,

@@ -49,6 +49,8 @@ import pytest
 pytestmark = [pytest.mark.vcan, pytest.mark.slow]
 
 ROOT = Path(__file__).resolve().parents[2]
+#: the stand-in nodes of the runtime tests, run by their path (in the VM too: same files)
+DEMO_NODES = ROOT / "tests" / "support" / "demo_nodes.py"
 CHANNEL = "vcan0"
 #: one simulated second: every message of the DBC, the 100 ms ones ten times
 TICKS = 1000
@@ -270,8 +272,7 @@ def _demo(role: str, folder: Path) -> Proc:
         role,
         [
             sys.executable,
-            "-m",
-            "dbc.demo",
+            str(DEMO_NODES),
             "--role",
             role,
             "--ticks",
@@ -293,8 +294,9 @@ def _demo(role: str, folder: Path) -> Proc:
 
 
 def _inproc_logs(ticks: int) -> dict[str, str]:
+    from demo_nodes import ScheduleNode
+
     from dbc import database
-    from dbc.demo import ScheduleNode
     from dbc.runtime import default_participants, run_inproc
 
     contract = database.load()

@@ -16,6 +16,8 @@ import pytest
 pytestmark = pytest.mark.udp
 
 TICKS = 600
+#: the stand-in nodes, run by their path (tests/support is no package)
+DEMO_NODES = Path(__file__).resolve().parents[1] / "support" / "demo_nodes.py"
 
 
 def _spawn(role: str, endpoint: tuple[str, int], log: Path, *extra: str) -> subprocess.Popen[str]:
@@ -23,8 +25,7 @@ def _spawn(role: str, endpoint: tuple[str, int], log: Path, *extra: str) -> subp
     return subprocess.Popen(
         [
             sys.executable,
-            "-m",
-            "dbc.demo",
+            str(DEMO_NODES),
             "--role",
             role,
             "--ticks",
@@ -68,8 +69,9 @@ def _lockstep_run(endpoint: tuple[str, int], folder: Path) -> dict[str, str]:
 def _inproc_run(folder: Path) -> dict[str, str]:
     import io
 
+    from demo_nodes import ScheduleNode
+
     from dbc import database
-    from dbc.demo import ScheduleNode
     from dbc.runtime import default_participants, run_inproc
 
     contract = database.load()
@@ -129,8 +131,7 @@ def test_missing_participant_never_joins(udp_endpoint: tuple[str, int], tmp_path
     proc = subprocess.run(  # noqa: PLW1510 - the return code is asserted
         [
             sys.executable,
-            "-m",
-            "dbc.demo",
+            str(DEMO_NODES),
             "--role",
             "plant",
             "--ticks",

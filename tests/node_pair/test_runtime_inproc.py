@@ -6,11 +6,11 @@ import io
 
 import can
 import pytest
+from demo_nodes import ScheduleNode
 
 from dbc import database
 from dbc.codec import Decoded
 from dbc.database import SIM_MESSAGES
-from dbc.demo import ScheduleNode
 from dbc.runtime import CanNode, Schedule, default_participants, run_inproc
 
 CONTRACT = database.load()

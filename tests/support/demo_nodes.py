@@ -7,11 +7,16 @@ depends on the tick and on everything the node accepted so far, so a frame
 delivered late, twice or out of order changes what is sent afterwards: two
 runs with the same frames per sender prove the runtime's ordering.
 
-Used by the runtime tests, by ``scripts/bench_runtime.py`` and as a demo:
+Used by the runtime tests (imported as ``demo_nodes``: pytest's ``pythonpath``
+has ``tests/support``), by ``scripts/bench_runtime.py`` (loaded from this file)
+and as a demo, run by its path from the checkout:
 
-    python -m dbc.demo --role all --ticks 2000                 # inproc
-    python -m dbc.demo --role plant --ticks 2000 & \\
-    python -m dbc.demo --role tcu & python -m dbc.demo --role bench   # lockstep, udp
+    python tests/support/demo_nodes.py --role all --ticks 2000          # inproc
+    python tests/support/demo_nodes.py --role plant --ticks 2000 & \\
+    python tests/support/demo_nodes.py --role tcu & \\
+    python tests/support/demo_nodes.py --role bench                    # lockstep, udp
+
+Not part of the shipped ``dbc`` package: a stand-in for nodes, not a node.
 """
 
 from __future__ import annotations
@@ -239,7 +244,7 @@ def run_role(
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
-        prog="python -m dbc.demo",
+        prog="python tests/support/demo_nodes.py",
         description="Run the DBC message schedule between stand-in nodes (runtime demo).",
     )
     parser.add_argument(
