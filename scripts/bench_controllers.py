@@ -33,6 +33,7 @@ from plant_node.node import PlantNode
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr.spc import identify
 from tcu.node import TcuNode
+from tcu.strategies.registry import STRATEGY_NAMES
 
 
 def mpc_times(n: int = 2000) -> list[float]:
@@ -124,7 +125,7 @@ def main() -> int:
     t = mpc_times()
     print(f"MPC solve (synthetic): median {statistics.median(t):.1f} us, p99 {_p(t, 0.99):.1f} us")
     for scenario in ("sim1", "sim2-heavy"):
-        for s in ("none", "pid", "imsr"):
+        for s in STRATEGY_NAMES:
             r = tick_times(s, scenario)
             line = (f"TCU {s:4s} {scenario} ({len(r.step)} ticks): step mean "
                     f"{statistics.fmean(r.step):.1f} us, p99 {_p(r.step, 0.99):.0f}, max "

@@ -10,22 +10,26 @@ from collections.abc import Sequence
 from dbc import database
 from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
+from tcu.excitation import EXPERIMENTS, ExcitationCore
+from tcu.identify import load_predictors
+from tcu.node import TcuNode
+from tcu.strategies.registry import STRATEGY_NAMES
 
-STRATEGIES = ("none", "pid", "imsr")
-EXCITE_POINTS = ("slip", "locked")  # tcu.excitation.EXPERIMENTS (tested)
+#: operating points of the identification mode
+EXCITE_POINTS = tuple(EXPERIMENTS)
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="tcu",
         description="Transmission control unit: five-phase shift sequencer, torque supervision "
-        "and the shift control strategies none, pid and imsr, on any python-can bus. Under "
-        "--clock lockstep it follows the plant's SIM_SYNC; under --clock realtime it runs on "
+        f"and the shift control strategies {', '.join(STRATEGY_NAMES)}, on any python-can bus. "
+        "Under --clock lockstep it follows the plant's SIM_SYNC; under --clock realtime it runs on "
         "the wall clock (HIL, real CAN cards).",
     )
     parser.add_argument(
         "--strategy",
-        choices=STRATEGIES,
+        choices=STRATEGY_NAMES,
         default="imsr",
         help="shift control strategy (default imsr, the paper's)",
     )
@@ -60,15 +64,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    from tcu.node import AVAILABLE_STRATEGIES, TcuNode
-
-    if args.strategy not in AVAILABLE_STRATEGIES:
-        print(
-            f"tcu: strategy {args.strategy} is not built yet; available: "
-            f"{', '.join(AVAILABLE_STRATEGIES)}",
-            file=sys.stderr,
-        )
-        return EXIT_FAILED
     contract = database.load()
     if args.command_source:
         unknown = [n for n in args.command_source if n not in contract.node_address]
@@ -77,8 +72,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.predictor is not None:
         if args.strategy != "imsr":
             parser.error("--predictor is for --strategy imsr")
-        from tcu.identify import load_predictors
-
         try:
             load_predictors(args.predictor)
         except (OSError, ValueError, KeyError) as exc:
@@ -86,8 +79,6 @@ def main(argv: Sequence[str] | None = None) -> int:
             return EXIT_FAILED
     core = None
     if args.excite is not None:
-        from tcu.excitation import ExcitationCore
-
         if not (math.isfinite(args.excite_duration) and args.excite_duration > 0.0):
             parser.error(f"--excite-duration must be > 0 s, not {args.excite_duration:g}")
         core = ExcitationCore.at(args.excite, args.excite_duration, args.excite_seed)

@@ -136,8 +136,9 @@ class TcuCore:
     """The transmission control unit without its bus.
 
     :param params: TCU parameters (defaults if ``None``).
-    :param strategy_name: ``none`` or ``pid`` (``imsr``: a later issue).
-    :raises tcu.strategies.registry.StrategyUnavailableError: for an unknown or unbuilt strategy.
+    :param strategy_name: one of :data:`tcu.strategies.registry.STRATEGY_NAMES`.
+    :param strategy: a prebuilt strategy, run instead of ``strategy_name``'s.
+    :raises tcu.strategies.registry.StrategyUnavailableError: for an unknown strategy.
     """
 
     def __init__(

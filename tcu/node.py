@@ -44,6 +44,7 @@ from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
 from tcu.signals import TcuInputs
 from tcu.strategies import imsr
+from tcu.strategies.registry import STRATEGIES, STRATEGY_NAMES
 
 CONSUMES = (
     "EEC1",
@@ -56,8 +57,9 @@ CONSUMES = (
     "TC1",
     "BENCH_CTRL",
 )
-#: strategies the node can run
-AVAILABLE_STRATEGIES = ("none", "pid", "imsr")
+#: the strategies the node can run: the registry's (bench.cli reads this name until it
+#: imports :data:`tcu.strategies.registry.STRATEGY_NAMES`)
+AVAILABLE_STRATEGIES = STRATEGY_NAMES
 #: feedback groups -> the messages that must be alive for the group to be valid
 GROUPS = {
     "engine_valid": ("EEC1",),
@@ -140,7 +142,7 @@ class Core(Protocol):
 class TcuNode(CanNode):
     """The TCU node.
 
-    :param strategy: ``none``, ``pid`` or ``imsr``.
+    :param strategy: one of :data:`tcu.strategies.registry.STRATEGY_NAMES`.
     :param command_sources: DBC nodes allowed to send TC1 and BENCH_CTRL (default:
         the DBC's senders, the bench).
     :param predictor: imsr only: the subspace predictor file (default: the shipped one).
@@ -157,10 +159,9 @@ class TcuNode(CanNode):
         predictor: str | None = None,
         core: Core | None = None,
     ) -> None:
-        if strategy not in AVAILABLE_STRATEGIES:
+        if strategy not in STRATEGIES:
             raise ValueError(
-                f"strategy {strategy!r} is not available; "
-                f"available: {', '.join(AVAILABLE_STRATEGIES)}"
+                f"strategy {strategy!r} is not available; available: {', '.join(STRATEGY_NAMES)}"
             )
         allowed = None
         if command_sources is not None:

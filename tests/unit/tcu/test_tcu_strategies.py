@@ -14,7 +14,12 @@ from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, 
 from tcu.strategies.base import PhaseController
 from tcu.strategies.none import EngageProfile, PickupProfile, SyncPulse
 from tcu.strategies.pid import PositionPid, SpeedPid
-from tcu.strategies.registry import FACTORIES, NAMES, StrategyUnavailableError, make_strategy
+from tcu.strategies.registry import (
+    STRATEGIES,
+    STRATEGY_NAMES,
+    StrategyUnavailableError,
+    make_strategy,
+)
 
 P = TcuParams()
 SLEEVE = P.plant.sleeve
@@ -50,7 +55,7 @@ def phase_inputs(now_ms: int = 0, start_ms: int = 0, target: int = 5, **changes:
 
 
 def test_registry_and_unavailable_strategies() -> None:
-    assert set(FACTORIES) == set(NAMES) == {"none", "pid", "imsr"}
+    assert STRATEGY_NAMES == tuple(STRATEGIES) == ("none", "pid", "imsr")
     with pytest.raises(StrategyUnavailableError, match="unknown strategy"):
         make_strategy("fuzzy", P)
     assert make_strategy("none", P).id is StrategyId.NONE
@@ -58,7 +63,17 @@ def test_registry_and_unavailable_strategies() -> None:
     assert make_strategy("imsr", P).id is StrategyId.IMSR
 
 
-@pytest.mark.parametrize("name", sorted(FACTORIES))
+def test_every_bus_strategy_id_is_registered_under_its_dbc_label() -> None:
+    """One entry per TCU_STAT TcuStrategy value, named by its label; the builder makes
+    a strategy of that id."""
+    assert {r.id: name for name, r in STRATEGIES.items()} == {
+        s: s.name.lower() for s in StrategyId
+    }
+    for registered in STRATEGIES.values():
+        assert registered.build(P).id is registered.id
+
+
+@pytest.mark.parametrize("name", STRATEGY_NAMES)
 @pytest.mark.parametrize("phase", sorted(SHIFT_PHASES))
 def test_every_phase_has_a_controller_behind_the_common_interface(name: str, phase: Phase) -> None:
     controller = make_strategy(name, P).controller(phase)
