@@ -26,11 +26,11 @@ from bench.run import (
     probe_bus,
     run_one,
 )
+from bench.tuning import eso, pid
 from dbc import busload, database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
 from dbc.runtime import StopFlag
-from tcu import tune_imsr, tune_pid
 from tcu.node import AVAILABLE_STRATEGIES
 
 
@@ -317,9 +317,9 @@ def _cmd_tune(rest: list[str]) -> int:
     what = rest.pop(0) if rest and rest[0] in ("pid", "eso", "all") else "all"
     status = 0
     if what in ("pid", "all"):
-        status |= tune_pid.main(rest)
+        status |= pid.main(rest)
     if what in ("eso", "all"):
-        status |= tune_imsr.main(rest)
+        status |= eso.main(rest)
     return status
 
 

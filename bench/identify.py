@@ -14,7 +14,7 @@ alone, as an engineer would from a bench recording:
   (:func:`plant_node.node.commands_from_bus`): what the plant holds when ``y(k+1)``
   is read.
 
-:func:`tcu.identify.identify_records` turns them into predictors; the file and its
+:func:`bench.predictor_fit.identify_records` turns them into predictors; the file and its
 metadata (``.json`` beside it) name the logs, the transport and the command. The
 lockstep runs are deterministic, so the same command gives the same file on any
 transport (``--check`` compares with an existing file); ``--from-logs DIR`` identifies
@@ -35,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.logread import read_log
+from bench.predictor_fit import Record, identify_records, save_predictors
 from bench.run import RunError, RunSpec, TcuLaunch, Transport, run_one
 from bench.scenarios import (
     MODE_HYBRID,
@@ -51,18 +52,11 @@ from dbc.enums import ClutchState
 from dbc.errors import BusLayerError
 from plant_node.node import BusInputs, commands_from_bus
 from tcu.excitation import EXPERIMENTS, ExcitationCore, OperatingPoint
-from tcu.identify import (
-    OPERATING_POINTS,
-    Record,
-    default_predictor_path,
-    identify_records,
-    load_predictors,
-    save_predictors,
-)
 from tcu.imsr.torque_mpc import measured_outputs
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.node import CONSUMES as TCU_CONSUMES
 from tcu.node import inputs_from_bus
+from tcu.predictor import OPERATING_POINTS, default_predictor_path, load_predictors
 
 FEEDBACK = ("EEC1", "MG1_STAT", "CLU_STAT", "EMT_SENS2")
 COMMANDS = ("TSC1", "MG1_CMD", "CLU_CMD")

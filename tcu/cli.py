@@ -11,8 +11,8 @@ from dbc import database
 from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 from tcu.excitation import EXPERIMENTS, ExcitationCore
-from tcu.identify import load_predictors
 from tcu.node import TcuNode
+from tcu.predictor import load_predictors
 from tcu.strategies.registry import STRATEGY_NAMES
 
 #: operating points of the identification mode

@@ -2,8 +2,8 @@
 
 Tags as in :mod:`tcu.params`: ``[N]`` nominal plant data the TCU knows (a copy of the
 value of the same name in ``plant_node/params.py``), ``[C]`` calibration chosen here
-with its reasoning, ``[T]`` tuned by ``python -m tcu.tune_imsr`` (the command and
-budget are in :mod:`tcu.tune_imsr`), ``[P]`` the paper's value.
+with its reasoning, ``[T]`` tuned by ``bench tune eso`` (the command and budget are in
+:mod:`bench.tuning.eso`), ``[P]`` the paper's value.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ class EsoGains:
     The paper's beta01..04 = 90, 350, 1145, 7934 [P] are for its actuator as printed in
     Table 2 (L_m 0.022 H, J_m 0.002 kg m^2: c_m = 454); ours (the plant's consistent
     reading, c_m = 8.2e7) is some 1e5 times faster in x3, so the paper's values cannot
-    observe it. The shipped values are [T]: ``python -m tcu.tune_imsr`` (tune_pid's
+    observe it. The shipped values are [T]: ``bench tune eso`` (the pid tuning's
     budget: seed 20231, 25 generations, popsize 10), cost 6.51e-5 (eq. 21 ITAE).
     """
 
@@ -169,5 +169,5 @@ class ImsrParams:
     sync: SyncLqCalibration = field(default_factory=SyncLqCalibration)
     torque_mpc: TorqueMpcCalibration = field(default_factory=TorqueMpcCalibration)
     #: Predictor file of the torque MPC; ``None``: the shipped
-    #: ``tcu/data/spc_predictor.npz`` (:func:`tcu.identify.load_predictors`).
+    #: ``tcu/data/spc_predictor.npz`` (:func:`tcu.predictor.load_predictors`).
     predictor_path: str | None = None

@@ -9,7 +9,8 @@ sheet would give it, and every value is traced to where it comes from:
   nominal values; the plant may run with other ones (``actuator_scale``, noise, mass,
   grade). ``tests/unit/tcu/test_params.py`` checks that these copies still match.
 * ``[C]`` calibration: chosen for this TCU, with the reasoning next to the value.
-* ``[T]`` tuned: written by ``python -m tcu.tune_pid`` (see ``docs/tcu.md``).
+* ``[T]`` tuned: written by ``bench tune pid`` (:mod:`bench.tuning.pid`, offline on the
+  plant emulator; see ``docs/tcu.md``).
 
 Units are in the names (``_ms`` times are integers of the 1 ms base tick).
 """

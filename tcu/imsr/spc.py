@@ -11,8 +11,9 @@ future horizon ``f``, on the increments ``du(k) = u(k) - u(k-1)``, ``dy`` likewi
 row block by row block so that ``L_u`` is causal (``dy(k+i)`` depends on
 ``du(k..k+i-1)`` only: block lower triangular).
 
-The excitation experiment on the plant, the shipped predictor file and its loader are
-in :mod:`tcu.identify`.
+The shipped predictor file and its loader are in :mod:`tcu.predictor`; the excitation
+experiment and the fit that make it are the bench's (:mod:`bench.identify`,
+:mod:`bench.predictor_fit`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Inputs ``u = (T_e request, clutch torque, T_EM request)``, outputs ``y = (clutch slip
 omega_e - omega_in, rad/s; torque at the gearbox input, Nm)``
 (:func:`measured_outputs`), on the subspace predictors identified by
-:mod:`tcu.identify` (eq. 12-13, incremental) and the QP of eq. 14-16
+:mod:`bench.predictor_fit` (eq. 12-13, incremental) and the QP of eq. 14-16
 (:class:`tcu.imsr.mpc.DataDrivenMpc`):
 
 * two predictors, one per regime (the clutch torque enters the input torque with the
@@ -43,10 +43,10 @@ import numpy as np
 
 from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
 from tcu.blocks import clamp
-from tcu.identify import PredictorSet
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import RAD_S_PER_RPM, TcuParams
+from tcu.predictor import PredictorSet
 from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
 from tcu.signals import (
     ActuatorCommands,
@@ -102,7 +102,7 @@ class TorqueMpc:
 
     :param params: TCU parameters.
     :param imsr: IMSR parameters.
-    :param predictors: a :class:`tcu.identify.PredictorSet`.
+    :param predictors: a :class:`tcu.predictor.PredictorSet`.
     """
 
     def __init__(self, params: TcuParams, imsr: ImsrParams, predictors: PredictorSet) -> None:
@@ -494,7 +494,7 @@ def build_torque_controllers(
 
     :param params: TCU parameters.
     :param imsr: IMSR parameters.
-    :param predictors: a :class:`tcu.identify.PredictorSet`.
+    :param predictors: a :class:`tcu.predictor.PredictorSet`.
     """
     mpc = TorqueMpc(params, imsr, predictors)
     return TorqueUnloadMpc(params, imsr, mpc), TorqueRecoveryMpc(params, imsr, mpc)

@@ -1,7 +1,7 @@
 """Strategy ``imsr``: the paper's integrated multistage robust shift control.
 
 * TORQUE_UNLOAD and TORQUE_RECOVERY: data-driven MPC (:mod:`tcu.imsr.torque_mpc`)
-  when the predictor file (:func:`tcu.identify.load_predictors`) loads, else the
+  when the predictor file (:func:`tcu.predictor.load_predictors`) loads, else the
   ramps of ``none`` (:class:`tcu.ramps.TorqueUnloadRamps`, ``TorqueRecoveryRamps``);
 * PICKUP and ENGAGE: sliding-mode ADRC on the extended state observer
   (:mod:`tcu.imsr.smc_adrc`);
@@ -14,12 +14,12 @@ from __future__ import annotations
 import logging
 
 from dbc.enums import Phase, StrategyId
-from tcu.identify import load_predictors
 from tcu.imsr.smc_adrc import EngageSmc, PickupSmc, PositionSmcAdrc
 from tcu.imsr.sync_lq import LqSpeedControl, SpeedSyncLq
 from tcu.imsr.torque_mpc import build_torque_controllers
 from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
+from tcu.predictor import load_predictors
 from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
 from tcu.strategies.base import PhaseController, Strategy
 

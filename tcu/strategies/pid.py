@@ -12,7 +12,7 @@
 * TORQUE_UNLOAD and TORQUE_RECOVERY: the same ramps as ``none`` (no engine speed
   control, which is what the paper's PID lacks in recovery).
 
-Gains: :class:`tcu.params.PidCalibration`, tuned by ``python -m tcu.tune_pid``.
+Gains: :class:`tcu.params.PidCalibration`, tuned by ``bench tune pid`` (:mod:`bench.tuning.pid`).
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ from bench.identify import (
     run_experiments,
 )
 from bench.node import BenchNode
+from bench.predictor_fit import held_out_fit, scales
 from bench.recorder import Recorder
 from bench.scenarios import Settings
 from dbc import database
@@ -27,7 +28,6 @@ from dbc.runtime import run_inproc
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 from tcu.excitation import EXPERIMENTS, ExcitationCore
-from tcu.identify import held_out_fit, scales
 from tcu.imsr.spc import identify
 from tcu.imsr_params import TorqueMpcCalibration
 from tcu.node import TcuNode

@@ -1,4 +1,5 @@
-"""The predictor file (tcu.identify): identification from records, format, shipped file.
+"""The predictor file (tcu.predictor, bench.predictor_fit): identification from records,
+format, shipped file.
 
 The experiment itself runs over the bus: tests/node_pair/test_identify_bus.py.
 """
@@ -10,19 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.predictor_fit import INFO_KEYS, Record, identify_records, save_predictors
 from dbc.enums import ClutchMode, EngineOverrideMode
 from tcu.excitation import EXPERIMENTS, ExcitationCore, excitation_levels
-from tcu.identify import (
-    INFO_KEYS,
-    META_KEYS,
-    OPERATING_POINTS,
-    Record,
-    default_predictor_path,
-    identify_records,
-    load_predictors,
-    save_predictors,
-)
 from tcu.imsr_params import TorqueMpcCalibration
+from tcu.predictor import META_KEYS, OPERATING_POINTS, default_predictor_path, load_predictors
 from tcu.signals import TcuInputs
 
 

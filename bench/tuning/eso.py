@@ -1,21 +1,22 @@
-"""Repeatable tuning of the IMSR observer gains (``python -m tcu.tune_imsr``).
+"""Repeatable tuning of the IMSR observer gains (``python -m bench.tuning.eso``,
+``bench tune eso``).
 
-Same optimizer, seed handling and budget as the pid baseline (:data:`tcu.tune_pid.
-BUDGET`, :func:`scipy.optimize.differential_evolution` with the settings of
-:func:`tcu.tune_pid.tune`) and the same experiment as its position loop
-(:func:`tcu.tune_pid.position_cost`: from 4th gear to neutral in 120 ms, then back
+Same optimizer, seed handling and budget as the pid baseline
+(:func:`bench.tuning.budget.evolve` under :data:`bench.tuning.budget.BUDGET`) and the
+same experiment as its position loop
+(:func:`bench.tuning.pid.position_cost`: from 4th gear to neutral in 120 ms, then back
 into 4th in 100 ms, nominal plant, no noise, the angle quantized as EMT_SENS1 carries
 it), run with the SMC-ADRC loop of :mod:`tcu.imsr.smc_adrc`.
 
 Cost: the ITAE of eq. 21 of the observer error, ``sum t (|z1 - theta| + |z2 -
 omega| / Ns) dt`` over both moves (t from each move's start; theta, omega the plant's
 true angle and speed; the speed error scaled by the surface's time constant 1/Ns so
-both terms are in rad), plus tune_pid's penalty of 1 per 0.1 rad of final tracking
+both terms are in rad), plus the pid tuning's penalty of 1 per 0.1 rad of final tracking
 error beyond 0.1 rad. The gains are searched as log10 values (they span five decades)
 and rounded to three significant digits, which :class:`tcu.imsr_params.EsoGains`
 ships.
 
-Command: ``python -m tcu.tune_imsr`` (25 generations of 10 x 4 = 40 candidates, 1040
+Command: ``python -m bench.tuning.eso`` (25 generations of 10 x 4 = 40 candidates, 1040
 cost evaluations); ``--check`` fails unless the result equals the shipped gains.
 """
 
@@ -27,8 +28,16 @@ from collections.abc import Sequence
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
+from bench.tuning.budget import (
+    BUDGET,
+    TuningBudget,
+    add_budget_arguments,
+    budget_from_arguments,
+    evolve,
+    round_significant,
+)
+from bench.tuning.pid import TICK_S
 from dbc.enums import EmMode
 from plant_node.config import PlantConfig
 from plant_node.params import PlantParams
@@ -36,7 +45,6 @@ from plant_node.plant import Plant, PlantCommands
 from tcu.imsr.smc_adrc import PositionSmcAdrc
 from tcu.imsr_params import EsoGains, ImsrParams
 from tcu.params import TcuParams
-from tcu.tune_pid import BUDGET, TICK_S, TuningBudget, round_significant
 
 #: Search ranges of log10(beta01..beta04).
 LOG_BOUNDS = ((2.0, 4.0), (4.0, 7.0), (6.0, 10.0), (7.0, 12.0))
@@ -101,7 +109,7 @@ def eso_cost(gains: EsoGains) -> float:
 def tune(budget: TuningBudget = BUDGET, base: EsoGains | None = None) -> tuple[EsoGains, float]:
     """Run the optimizer on the observer gains.
 
-    :param budget: optimizer settings (tune_pid's budget by default).
+    :param budget: optimizer settings (the shared budget by default).
     :param base: fixed settings (fal, substeps) of the candidates.
     :returns: the gains rounded to three significant digits, and their cost.
     """
@@ -111,21 +119,7 @@ def tune(budget: TuningBudget = BUDGET, base: EsoGains | None = None) -> tuple[E
         v = [float(10.0**xi) for xi in x]
         return replace(b, beta01=v[0], beta02=v[1], beta03=v[2], beta04=v[3])
 
-    result = differential_evolution(
-        lambda x: eso_cost(gains_of(x)),
-        LOG_BOUNDS,
-        seed=budget.seed,
-        maxiter=budget.generations,
-        popsize=budget.popsize,
-        mutation=budget.mutation,
-        recombination=budget.recombination,
-        tol=0.0,
-        polish=False,
-        updating="immediate",
-        workers=1,
-        init="latinhypercube",
-    )
-    best = gains_of(result.x)
+    best = gains_of(evolve(lambda x: eso_cost(gains_of(x)), LOG_BOUNDS, budget))
     rounded = replace(
         best,
         beta01=round_significant(best.beta01),
@@ -142,15 +136,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: arguments (default: ``sys.argv``).
     """
     parser = argparse.ArgumentParser(
-        prog="python -m tcu.tune_imsr", description="Repeatable tuning of the IMSR ESO gains."
+        prog="python -m bench.tuning.eso", description="Repeatable tuning of the IMSR ESO gains."
     )
-    parser.add_argument("--generations", type=int, default=BUDGET.generations)
-    parser.add_argument("--popsize", type=int, default=BUDGET.popsize)
-    parser.add_argument("--seed", type=int, default=BUDGET.seed)
+    add_budget_arguments(parser)
     parser.add_argument("--check", action="store_true",
                         help="fail unless the result equals the gains in tcu.imsr_params")
     args = parser.parse_args(argv)
-    budget = replace(BUDGET, generations=args.generations, popsize=args.popsize, seed=args.seed)
+    budget = budget_from_arguments(args)
     shipped = EsoGains()
     gains, cost = tune(budget)
     shipped_cost = eso_cost(shipped)

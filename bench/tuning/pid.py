@@ -1,12 +1,12 @@
-"""Repeatable tuning of the ``pid`` strategy's two loops (``python -m tcu.tune_pid``).
+"""Repeatable tuning of the ``pid`` strategy's two loops (``python -m bench.tuning.pid``,
+``bench tune pid``).
 
-The procedure is the one the IMSR observer gains will get (the same optimizer, seed
-handling and budget, :data:`BUDGET`), so that the comparison of the strategies is
-fair:
+The procedure is the one the IMSR observer gains get (:mod:`bench.tuning.eso`: the same
+optimizer, seed handling and budget, :mod:`bench.tuning.budget`), so that the
+comparison of the strategies is fair:
 
-* optimizer: :func:`scipy.optimize.differential_evolution`, ``seed`` fixed, no
-  polishing, ``tol = 0`` (every generation runs: the effort is the budget, not luck),
-  ``updating="immediate"``, one worker; the result is rounded to three significant
+* optimizer: :func:`bench.tuning.budget.evolve` under
+  :data:`~bench.tuning.budget.BUDGET`; the result is rounded to three significant
   digits, which is what :class:`tcu.params.PidCalibration` ships;
 * experiments: the plant emulator in process (nominal :class:`PlantParams`, no
   noise), driven by the very phase controllers of :mod:`tcu.strategies.pid` with the
@@ -24,7 +24,7 @@ fair:
   voltage profile), 200 ms. Cost: the ITAE of the speed at the dog teeth,
   ``sum t |n_in / i_target - n_out| dt`` in rpm s^2, summed over both shifts.
 
-Command and budget: ``python -m tcu.tune_pid`` (both loops; ``--loop position`` or
+Command and budget: ``python -m bench.tuning.pid`` (both loops; ``--loop position`` or
 ``--loop speed`` for one) runs 25 generations of 10 x 3 = 30 candidates, 780 cost
 evaluations per loop, about 30 s of CPU for both on the build machine; ``--check``
 reruns it and fails unless the result equals the gains in :mod:`tcu.params`.
@@ -33,14 +33,20 @@ reruns it and fails unless the result equals the gains in :mod:`tcu.params`.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
+from bench.tuning.budget import (
+    BUDGET,
+    TuningBudget,
+    add_budget_arguments,
+    budget_from_arguments,
+    evolve,
+    round_significant,
+)
 from dbc import database
 from dbc.enums import EmMode
 from plant_node.config import PlantConfig
@@ -52,22 +58,6 @@ from tcu.strategies.pid import PositionPid, SpeedPid, SpeedSyncPid
 
 TICK_S = 1e-3
 
-
-@dataclass(frozen=True, slots=True)
-class TuningBudget:
-    """Optimizer settings: the effort every tuned strategy gets."""
-
-    seed: int = 20231
-    generations: int = 25
-    #: Population per generation = popsize x number of gains.
-    popsize: int = 10
-    mutation: tuple[float, float] = (0.5, 1.0)
-    recombination: float = 0.7
-
-
-#: The budget of the shipped gains (and of the IMSR tuning to come).
-BUDGET = TuningBudget()
-
 #: Search ranges: (kp, ki, kd) of the position loop in V/rad, V/(rad s), V s/rad.
 POSITION_BOUNDS = ((0.5, 30.0), (0.0, 300.0), (0.0, 0.1))
 #: Search ranges: (kp, ki, kd) of the speed loop in Nm s/rad, Nm/rad, Nm s^2/rad.
@@ -78,17 +68,6 @@ _CONTRACT = database.load()
 
 def _cycle_ms(name: str) -> int:
     return _CONTRACT.message(name).cycle_ms
-
-
-def round_significant(value: float, digits: int = 3) -> float:
-    """A value rounded to a number of significant digits (0 stays 0).
-
-    :param value: the value.
-    :param digits: significant digits, >= 1.
-    """
-    if value == 0.0:
-        return 0.0
-    return round(value, digits - 1 - math.floor(math.log10(abs(value))))
 
 
 def _tcu_inputs(m: PlantMeasurements, slow: PlantMeasurements) -> TcuInputs:
@@ -258,24 +237,11 @@ def tune(spec: LoopSpec, budget: TuningBudget = BUDGET) -> tuple[PidGains, float
     def gains_of(x: np.ndarray) -> PidGains:
         return replace(base, kp=float(x[0]), ki=float(x[1]), kd=float(x[2]))
 
-    result = differential_evolution(
-        lambda x: spec.cost(gains_of(x)),
-        spec.bounds,
-        seed=budget.seed,
-        maxiter=budget.generations,
-        popsize=budget.popsize,
-        mutation=budget.mutation,
-        recombination=budget.recombination,
-        tol=0.0,
-        polish=False,
-        updating="immediate",
-        workers=1,
-        init="latinhypercube",
-    )
+    best = evolve(lambda x: spec.cost(gains_of(x)), spec.bounds, budget)
     rounded = PidGains(
-        kp=round_significant(float(result.x[0])),
-        ki=round_significant(float(result.x[1])),
-        kd=round_significant(float(result.x[2])),
+        kp=round_significant(float(best[0])),
+        ki=round_significant(float(best[1])),
+        kd=round_significant(float(best[2])),
         derivative_filter_s=base.derivative_filter_s,
     )
     return rounded, spec.cost(rounded)
@@ -287,16 +253,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: arguments (default: ``sys.argv``).
     """
     parser = argparse.ArgumentParser(
-        prog="python -m tcu.tune_pid", description="Repeatable tuning of the pid strategy."
+        prog="python -m bench.tuning.pid", description="Repeatable tuning of the pid strategy."
     )
     parser.add_argument("--loop", choices=("position", "speed", "both"), default="both")
-    parser.add_argument("--generations", type=int, default=BUDGET.generations)
-    parser.add_argument("--popsize", type=int, default=BUDGET.popsize)
-    parser.add_argument("--seed", type=int, default=BUDGET.seed)
+    add_budget_arguments(parser)
     parser.add_argument("--check", action="store_true",
                         help="fail unless the result equals the gains in tcu.params")
     args = parser.parse_args(argv)
-    budget = replace(BUDGET, generations=args.generations, popsize=args.popsize, seed=args.seed)
+    budget = budget_from_arguments(args)
     specs = loops()
     names = ("position", "speed") if args.loop == "both" else (args.loop,)
     status = 0
