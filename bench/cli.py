@@ -33,6 +33,9 @@ from dbc.errors import BusLayerError
 from dbc.runtime import StopFlag
 from tcu.node import AVAILABLE_STRATEGIES
 
+#: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
+EXIT_INVALID = 3
+
 
 def _cmd_busload(args: argparse.Namespace) -> int:
     contract = database.load()
@@ -161,6 +164,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                     print(f"bench run: {spec.label}: {result.error}", file=sys.stderr)
                     status = 1
                     break
+                if not result.valid and not stop:
+                    reasons = "; ".join(result.invalid_reasons)
+                    print(f"bench run: {spec.label} invalid: {reasons}", file=sys.stderr)
+                    status = status or EXIT_INVALID
     except OutputError as exc:
         print(f"bench run: {exc}", file=sys.stderr)
         return 1

@@ -84,6 +84,7 @@ class BenchNode(CanNode):
 
     def step(self, tick: int) -> list[can.Message]:
         self.last_tick = tick
+        self.parser.health.check(tick)  # counts what the bench stopped hearing
         if self.origin_ms is None and all(k in self._obs for k in ("tcu_phase", "input_speed_rpm")):
             self.origin_ms = tick
         if not self._end_sent and self.origin_ms is not None:

@@ -24,19 +24,21 @@ from pathlib import Path
 
 import can
 
-from bench import analysis
+from bench import analysis, provenance
 from bench.files import OutputError
 from bench.logread import read_log
 from bench.node import BenchNode
 from bench.processes import ChildSet
 from bench.recorder import Recorder
 from bench.scenarios import Pickup, Scenario
+from bench.verdict import RunFacts, invalid_reasons
 from dbc import database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError, LockstepError
 from dbc.runtime import (
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
+    BusReport,
     LockstepParticipant,
     RealtimeLoop,
     RuntimeStats,
@@ -172,17 +174,16 @@ class RunSpec:
 
 @dataclass(frozen=True)
 class DriverOutcome:
-    """What the clock driver and the nodes report of a finished run.
+    """What the clock driver reports of a finished run.
 
     :param stats: the bench's (over processes) or the plant's (inproc) driver figures.
-    :param timeouts: message time-outs the TCU counted; ``None`` when the nodes ran in
-        other processes that did not report it.
     :param deadline_misses: realtime deadline misses of every node.
     """
 
     stats: RuntimeStats
-    timeouts: int | None = None
     deadline_misses: int = 0
+    #: in process: the TCU's and the plant's own accounts of the bus
+    bus: Mapping[str, BusReport] = field(default_factory=dict)
 
 
 @dataclass
@@ -199,14 +200,28 @@ class RunResult:
     wall_time_s: float
     frames: int
     e2e_errors: int
-    timeouts: int | None
     deadline_misses: int
-    valid: bool
+    #: each node's own account of the bus, by DBC node name (those that reported)
+    bus: dict[str, BusReport]
+    invalid_reasons: list[str]
     shifts: list[dict[str, object]] = field(default_factory=list)
     actuator: dict[str, float] | None = None
+    settings: dict[str, object] = field(default_factory=dict)
+    code_version: str = ""
+    dbc_sha256: str = ""
+    date: str = ""
     log: str = ""
     interrupted: bool = False
     error: str | None = None
+
+    @property
+    def valid(self) -> bool:
+        return not self.invalid_reasons
+
+    @property
+    def timeouts(self) -> int:
+        """Message time-outs over every node that reported."""
+        return sum(sum(report.timeouts.values()) for report in self.bus.values())
 
     def as_json(self) -> dict[str, object]:
         rtf = self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else None
@@ -225,8 +240,14 @@ class RunResult:
             "timeouts": self.timeouts,
             "deadline_misses": self.deadline_misses,
             "valid": self.valid,
+            "invalid_reasons": self.invalid_reasons,
+            "bus": {node: report.as_json() for node, report in sorted(self.bus.items())},
             "shifts": self.shifts,
             "actuator": self.actuator,
+            "settings": self.settings,
+            "code_version": self.code_version,
+            "dbc_sha256": self.dbc_sha256,
+            "date": self.date,
         }
         if self.interrupted:
             out["interrupted"] = True
@@ -265,6 +286,7 @@ def run_one(
         raise RunError(str(exc)) from None
     bench = BenchNode(contract, spec.scenario, recorder, wait_for_nodes=realtime)
     wall0 = time.perf_counter()
+    date = provenance.utc_now()
     error: str | None = None
     outcome: DriverOutcome | None = None
     try:
@@ -293,6 +315,22 @@ def run_one(
     sim_time = (stats.ticks if stats else bench.last_tick + 1) / 1000.0
     interrupted = bool(stop) or (stats.interrupted if stats else False)
     deadline_misses = outcome.deadline_misses if outcome is not None else 0
+    bus = {"BENCH": bench.bus_report()}
+    if outcome is not None:
+        bus.update(outcome.bus)
+    if spec.transport is not Transport.INPROC and not spec.attach:
+        bus.update(_reports_from_stats(spec.out_dir / "logs" / spec.label))
+    facts = RunFacts(
+        bus=bus,
+        shifts=shift_list,
+        realtime=realtime,
+        deadline_misses=deadline_misses,
+        miss_budget=spec.miss_budget,
+        error=error,
+        interrupted=interrupted,
+        # an attached TCU and plant run elsewhere: their counters are not ours to read
+        expected_nodes=("BENCH",) if spec.attach else ("TCU", "PLANT", "BENCH"),
+    )
     return RunResult(
         scenario=spec.scenario_name,
         strategy=spec.tcu.label,
@@ -304,11 +342,15 @@ def run_one(
         wall_time_s=wall,
         frames=log.frames,
         e2e_errors=sum(log.rejected.values()),
-        timeouts=outcome.timeouts if outcome is not None else None,
         deadline_misses=deadline_misses,
-        valid=error is None and not interrupted and deadline_misses <= spec.miss_budget,
+        bus=bus,
+        invalid_reasons=invalid_reasons(facts),
         shifts=shift_list,
         actuator=actuator,
+        settings=dataclasses.asdict(spec.scenario.settings),
+        code_version=provenance.code_version(),
+        dbc_sha256=provenance.dbc_sha256(),
+        date=date,
         log=str(log_path.relative_to(spec.out_dir)),
         interrupted=interrupted,
         error=error,
@@ -322,7 +364,27 @@ def _run_inproc(
     plant = PlantNode(contract, config=PlantConfig.from_overrides(spec.scenario.plant_settings()))
     tcu = spec.tcu.node(contract)
     all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
-    return DriverOutcome(all_stats["PLANT"], timeouts=sum(tcu.parser.health.timeouts.values()))
+    return DriverOutcome(
+        all_stats["PLANT"], bus={"TCU": tcu.bus_report(), "PLANT": plant.bus_report()}
+    )
+
+
+#: the DBC node each child process sends as, by its stats file
+_CHILD_NODES = {"tcu": "TCU", "plant-node": "PLANT"}
+
+
+def _reports_from_stats(stats_dir: Path) -> dict[str, BusReport]:
+    """The children's own accounts of the bus, from the stats files they wrote on exit
+    (a child that died before writing one has none: the verdict says so)."""
+    reports: dict[str, BusReport] = {}
+    for program, node in _CHILD_NODES.items():
+        path = stats_dir / f"{program}.json"
+        try:
+            data = json.loads(path.read_text())
+            reports[node] = BusReport.from_json(data["bus"])
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+    return reports
 
 
 def choose_endpoint(

@@ -17,7 +17,9 @@ verdict.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+
+from dbc.runtime import BusReport
 
 #: rejection kinds (dbc.codec.Reject values) that mean a node dropped a frame it
 #: needed: the run's control loops ran on less than the bus carried
@@ -31,50 +33,6 @@ INVALIDATING_REJECTS = (
 )
 #: counted and reported, not invalidating (a shared bus carries other nodes' traffic)
 COUNTED_REJECTS = ("unknown_id", "foreign_source", "not_data_frame")
-
-
-@dataclass(frozen=True)
-class NodeBus:
-    """One node's own account of the bus (its ``bus`` entry in metrics.json).
-
-    :param rejected: frames dropped, by kind (``dbc.codec.Reject`` values).
-    :param timeouts: alive -> timed-out transitions, by message.
-    :param safe_state_entries: times the node entered its safe state (the TCU).
-    :param address_conflicts: frames under the node's own source address that it
-        did not send; ``None`` where the node does not count them.
-    """
-
-    rejected: Mapping[str, int] = field(default_factory=dict)
-    timeouts: Mapping[str, int] = field(default_factory=dict)
-    safe_state_entries: int = 0
-    address_conflicts: int | None = None
-
-    @classmethod
-    def from_json(cls, data: Mapping[str, object]) -> NodeBus:
-        def counts(key: str) -> dict[str, int]:
-            value = data.get(key, {})
-            if not isinstance(value, Mapping):
-                raise ValueError(f"bus.{key} is not an object")
-            return {str(k): int(v) for k, v in value.items()}
-
-        conflicts = data.get("address_conflicts")
-        entries = data.get("safe_state_entries", 0)
-        return cls(
-            rejected=counts("rejected"),
-            timeouts=counts("timeouts"),
-            safe_state_entries=int(entries) if isinstance(entries, int) else 0,
-            address_conflicts=int(conflicts) if isinstance(conflicts, int) else None,
-        )
-
-    def as_json(self) -> dict[str, object]:
-        out: dict[str, object] = {
-            "rejected": dict(sorted(self.rejected.items())),
-            "timeouts": dict(sorted(self.timeouts.items())),
-            "safe_state_entries": self.safe_state_entries,
-        }
-        if self.address_conflicts is not None:
-            out["address_conflicts"] = self.address_conflicts
-        return out
 
 
 @dataclass(frozen=True)
@@ -92,7 +50,7 @@ class RunFacts:
     :param expected_nodes: nodes that must have reported their account.
     """
 
-    bus: Mapping[str, NodeBus]
+    bus: Mapping[str, BusReport]
     shifts: Sequence[Mapping[str, object]] = ()
     realtime: bool = False
     deadline_misses: int = 0

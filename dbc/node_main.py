@@ -34,9 +34,12 @@ EXIT_INTERRUPTED = 1
 EXIT_FAILED = 2
 
 
-def stats_json(stats: RuntimeStats) -> dict[str, object]:
-    """The driver's figures as a JSON-ready dict (``--stats-file``)."""
+def stats_json(stats: RuntimeStats, node: Node | None = None) -> dict[str, object]:
+    """The driver's figures, and the node's account of the bus (``bus``) when it keeps
+    one, as a JSON-ready dict (``--stats-file``)."""
+    report = node.bus_report() if node is not None else None
     return {
+        **({"bus": report.as_json()} if report is not None else {}),
         "node": stats.node,
         "clock": stats.clock,
         "ticks": stats.ticks,
@@ -57,9 +60,9 @@ def stats_json(stats: RuntimeStats) -> dict[str, object]:
     }
 
 
-def _report(prog: str, stats: RuntimeStats, path: str | None) -> None:
+def _report(prog: str, stats: RuntimeStats, node: Node, path: str | None) -> None:
     if path:
-        Path(path).write_text(json.dumps(stats_json(stats)))
+        Path(path).write_text(json.dumps(stats_json(stats, node)))
     if stats.clock == "realtime":
         late = stats.lateness_summary()
         sys.stderr.write(
@@ -131,7 +134,7 @@ def run_node(
     finally:
         stop.restore()
         if stats is not None:
-            _report(prog, stats, getattr(args, "stats_file", None))
+            _report(prog, stats, node, getattr(args, "stats_file", None))
     if stats is not None and stats.interrupted:
         return EXIT_INTERRUPTED, stats
     return EXIT_OK, stats

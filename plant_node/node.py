@@ -46,7 +46,7 @@ from dbc.enums import (
 )
 from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
-from dbc.runtime import CanNode
+from dbc.runtime import BusReport, CanNode
 from plant_node.config import PlantConfig
 from plant_node.gearbox import GearState
 from plant_node.params import PlantParams
@@ -187,6 +187,12 @@ class PlantNode(CanNode):
             sac_cmd=self._valid("SAC_CMD", now_ms),
             bench_ctrl=self._valid("BENCH_CTRL", now_ms),
         )
+
+    def bus_report(self) -> BusReport:
+        """The parser's rejections; as time-outs, the commands whose loss made the
+        plant's ECUs fall back (a command never received is not counted)."""
+        report = super().bus_report()
+        return BusReport(report.rejected, dict(self.command_losses))
 
     # -------------------------------------------------------------------- step
     def step(self, tick: int) -> list[can.Message]:

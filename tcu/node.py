@@ -30,6 +30,7 @@ from dbc.enums import (
     InhibitRequest,
     J1939Engaged,
     OverridePriority,
+    Phase,
     RunState,
     ShiftInProcess,
     SpeedControlCondition,
@@ -38,7 +39,7 @@ from dbc.enums import (
 )
 from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
-from dbc.runtime import CanNode
+from dbc.runtime import BusReport, CanNode
 from tcu.core import TcuCore, TcuOutputs
 from tcu.imsr_params import ImsrParams
 from tcu.params import TcuParams
@@ -180,6 +181,8 @@ class TcuNode(CanNode):
         self._foreign_fault_until = -1
         self._last_phase_sent: int | None = None
         self.outputs = TcuOutputs()
+        #: times the TCU went to its safe state (feedback lost, a phase timed out)
+        self.safe_state_entries = 0
         self._end_requested = False
         self._tcu_address = contract.node_address["TCU"]
 
@@ -224,10 +227,19 @@ class TcuNode(CanNode):
         inputs = inputs_from_bus(self._latest, alive, self.reference_torque_nm, e2e, foreign)
         out = self.core.update(inputs, tick)
         self.outputs = out
+        if out.phase_changed and out.phase is Phase.SAFE_STATE:
+            self.safe_state_entries += 1
         due = list(self.schedule.due(tick))
         if out.phase_changed and "TCU_STAT" not in due:
             due.append("TCU_STAT")  # on every phase change, at once
         return [self.pack(name, self._signals(name, out)) for name in due]
+
+    def bus_report(self) -> BusReport:
+        """The parser's account with the safe-state entries."""
+        report = super().bus_report()
+        return BusReport(
+            report.rejected, report.timeouts, safe_state_entries=self.safe_state_entries
+        )
 
     # ------------------------------------------------------------ builders
     def _signals(self, name: str, o: TcuOutputs) -> dict[str, float]:

@@ -60,7 +60,7 @@ from dbc.enums import AckKind, SimState
 from dbc.runtime.gc_policy import GC_OVERDUE_FACTOR, GC_SLACK_S
 from dbc.runtime.inproc import run_inproc
 from dbc.runtime.lockstep import LockstepMaster, LockstepParticipant
-from dbc.runtime.node import TICK_S, CanNode, Node, Schedule
+from dbc.runtime.node import TICK_S, BusReport, CanNode, Node, Schedule
 from dbc.runtime.realtime import RealtimeLoop
 from dbc.runtime.sim_protocol import (
     JOIN_RESEND_S,
@@ -85,6 +85,7 @@ __all__ = [
     "TICK_S",
     "WATCHDOG_S",
     "AckKind",
+    "BusReport",
     "CanNode",
     "LockstepMaster",
     "LockstepParticipant",

@@ -1,6 +1,7 @@
 """What a node is to the runtime: the :class:`Node` interface, the project's
-:class:`CanNode` base (parser, packers, schedule) and the :class:`Schedule` of its
-periodic messages on the 1 ms base tick.
+:class:`CanNode` base (parser, packers, schedule), the :class:`Schedule` of its
+periodic messages on the 1 ms base tick, and the node's own account of the bus
+(:class:`BusReport`) that the bench's verdict is built on.
 
 A node never touches a bus or a clock: a driver (:mod:`dbc.runtime.inproc`,
 :mod:`dbc.runtime.lockstep`, :mod:`dbc.runtime.realtime`) hands it the frames it
@@ -12,10 +13,11 @@ from __future__ import annotations
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Collection, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
 
 import can
 
-from dbc.codec import Decoded, Packer, Parser
+from dbc.codec import Decoded, Packer, Parser, Reject
 from dbc.database import SIM_MESSAGES, Contract, MessageSpec
 
 TICK_S = 0.001  # s, the base tick of every schedule
@@ -49,6 +51,56 @@ class Schedule:
         return self._compute(tick)
 
 
+@dataclass(frozen=True)
+class BusReport:
+    """A node's own account of the bus over a run (its ``bus`` entry in metrics.json).
+
+    :param rejected: frames dropped, by kind (:class:`~dbc.codec.Reject` values; the
+        process's own echoes are not rejections and are left out).
+    :param timeouts: alive -> timed-out transitions, by message.
+    :param safe_state_entries: times the node entered its safe state (the TCU).
+    :param address_conflicts: frames under the node's own source address that it did
+        not send; ``None`` where the node does not count them.
+    """
+
+    rejected: Mapping[str, int] = field(default_factory=dict)
+    timeouts: Mapping[str, int] = field(default_factory=dict)
+    safe_state_entries: int = 0
+    address_conflicts: int | None = None
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, object]) -> BusReport:
+        """The report as :meth:`as_json` wrote it.
+
+        :raises ValueError: a field has the wrong type.
+        """
+
+        def counts(key: str) -> dict[str, int]:
+            value = data.get(key, {})
+            if not isinstance(value, Mapping) or not all(
+                isinstance(n, int) for n in value.values()
+            ):
+                raise ValueError(f"bus report: {key} is not a table of counts")
+            return {str(k): int(n) for k, n in value.items()}
+
+        entries = data.get("safe_state_entries", 0)
+        conflicts = data.get("address_conflicts")
+        if not isinstance(entries, int) or not (conflicts is None or isinstance(conflicts, int)):
+            raise ValueError("bus report: safe_state_entries/address_conflicts not counts")
+        return cls(counts("rejected"), counts("timeouts"), entries, conflicts)
+
+    def as_json(self) -> dict[str, object]:
+        """Non-zero counts only; ``address_conflicts`` absent where not counted."""
+        out: dict[str, object] = {
+            "rejected": {k: n for k, n in sorted(self.rejected.items()) if n},
+            "timeouts": {k: n for k, n in sorted(self.timeouts.items()) if n},
+            "safe_state_entries": self.safe_state_entries,
+        }
+        if self.address_conflicts is not None:
+            out["address_conflicts"] = self.address_conflicts
+        return out
+
+
 class Node(ABC):
     """A bus node as the runtime sees it.
 
@@ -73,6 +125,10 @@ class Node(ABC):
 
     def close(self) -> None:  # noqa: B027 - optional hook, does nothing by default
         """Release what the node holds (logs, files) at the end of a run."""
+
+    def bus_report(self) -> BusReport | None:
+        """The node's account of the bus so far; ``None`` if it keeps none."""
+        return None
 
 
 class CanNode(Node):
@@ -129,6 +185,14 @@ class CanNode(Node):
     @abstractmethod
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         """Act on an accepted frame."""
+
+    def bus_report(self) -> BusReport:
+        """The parser's rejections by kind and its message time-outs."""
+        rejected: dict[str, int] = {}
+        for (_, reason), n in self.parser.rejections.items():
+            if reason is not Reject.OWN_ECHO:
+                rejected[reason.value] = rejected.get(reason.value, 0) + n
+        return BusReport(rejected=rejected, timeouts=dict(self.parser.health.timeouts))
 
     def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
         """Pack ``name`` as the identity of this process that sends it."""

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import pytest
 
-from bench.verdict import NodeBus, RunFacts, invalid_reasons
+from bench.verdict import RunFacts, invalid_reasons
+from dbc.runtime import BusReport
 
-CLEAN = {"TCU": NodeBus(), "PLANT": NodeBus(), "BENCH": NodeBus()}
+CLEAN = {"TCU": BusReport(), "PLANT": BusReport(), "BENCH": BusReport()}
 DONE = ({"from": 4, "to": 5, "completed": True, "abort": None},)
 
 
-def _with(node: str, account: NodeBus) -> dict[str, NodeBus]:
+def _with(node: str, account: BusReport) -> dict[str, BusReport]:
     return {**CLEAN, node: account}
 
 
@@ -19,18 +20,18 @@ def _with(node: str, account: NodeBus) -> dict[str, NodeBus]:
     [
         (RunFacts(CLEAN, DONE), []),
         # counted, not invalidating: a shared bus has other nodes
-        (RunFacts(_with("TCU", NodeBus(rejected={"unknown_id": 9, "foreign_source": 3})), DONE),
+        (RunFacts(_with("TCU", BusReport(rejected={"unknown_id": 9, "foreign_source": 3})), DONE),
          []),
-        (RunFacts(_with("TCU", NodeBus(rejected={"wrong_dlc": 874})), DONE),
+        (RunFacts(_with("TCU", BusReport(rejected={"wrong_dlc": 874})), DONE),
          ["TCU dropped 874 frames it consumes (874 wrong_dlc)"]),
-        (RunFacts(_with("PLANT", NodeBus(rejected={"counter_skipped": 2, "bad_checksum": 1,
+        (RunFacts(_with("PLANT", BusReport(rejected={"counter_skipped": 2, "bad_checksum": 1,
                                                     "unknown_id": 5})), DONE),
          ["PLANT dropped 3 frames it consumes (1 bad_checksum, 2 counter_skipped)"]),
-        (RunFacts(_with("TCU", NodeBus(timeouts={"EEC1": 1, "MG1_STAT": 0})), DONE),
+        (RunFacts(_with("TCU", BusReport(timeouts={"EEC1": 1, "MG1_STAT": 0})), DONE),
          ["TCU timeouts: 1 EEC1"]),
-        (RunFacts(_with("TCU", NodeBus(safe_state_entries=1)), DONE),
+        (RunFacts(_with("TCU", BusReport(safe_state_entries=1)), DONE),
          ["TCU entered its safe state 1 times"]),
-        (RunFacts(_with("BENCH", NodeBus(address_conflicts=3)), DONE),
+        (RunFacts(_with("BENCH", BusReport(address_conflicts=3)), DONE),
          ["BENCH saw 3 frames under its own source address that it did not send "
           "(address conflict)"]),
         (RunFacts(CLEAN, ({"from": 2, "to": 3, "completed": False, "abort": "PhaseTimeout"},)),
@@ -43,7 +44,7 @@ def _with(node: str, account: NodeBus) -> dict[str, NodeBus]:
         (RunFacts(CLEAN, DONE, error="TCU went silent at tick 812"),
          ["error: TCU went silent at tick 812"]),
         (RunFacts(CLEAN, DONE, interrupted=True), ["interrupted before its end"]),
-        (RunFacts({"BENCH": NodeBus()}, DONE, expected_nodes=("TCU", "PLANT", "BENCH")),
+        (RunFacts({"BENCH": BusReport()}, DONE, expected_nodes=("TCU", "PLANT", "BENCH")),
          ["TCU did not report its bus counters", "PLANT did not report its bus counters"]),
     ],
 )
@@ -52,8 +53,9 @@ def test_invalid_reasons(facts: RunFacts, reasons: list[str]) -> None:
 
 
 def test_bus_account_round_trips_through_json() -> None:
-    account = NodeBus(rejected={"wrong_dlc": 2}, timeouts={"EEC1": 1}, safe_state_entries=1)
-    assert NodeBus.from_json(account.as_json()) == account
+    account = BusReport(rejected={"wrong_dlc": 2}, timeouts={"EEC1": 1}, safe_state_entries=1)
+    assert BusReport.from_json(account.as_json()) == account
     assert "address_conflicts" not in account.as_json()  # absent, not a 0 nobody counted
-    counted = NodeBus(address_conflicts=0)
-    assert NodeBus.from_json(counted.as_json()) == counted
+    assert BusReport(timeouts={"EEC1": 0}).as_json()["timeouts"] == {}  # non-zero only
+    counted = BusReport(address_conflicts=0)
+    assert BusReport.from_json(counted.as_json()) == counted
