@@ -80,7 +80,7 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
         RunSpec(
             scenario_name=name,
             scenario=scenarios.build(name, overrides),
-            tcu=TcuLaunch(strategy),
+            tcu=TcuLaunch(strategy, predictor=args.predictor if strategy == "imsr" else None),
             out_dir=out,
             transport=transport,
             clock=Clock(args.clock),
@@ -263,6 +263,12 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="realtime: deadline misses (ticks > 0.5 ms late, all nodes) a run "
         "may have and stay valid (default 0)",
+    )
+    run.add_argument(
+        "--predictor",
+        metavar="FILE",
+        help="imsr's subspace predictor file (default: the shipped "
+        "tcu/data/spc_predictor.npz; make one with bench identify --out FILE)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

@@ -58,6 +58,7 @@ from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 from tcu.excitation import ExcitationCore
 from tcu.node import TcuNode
+from tcu.predictor import PredictorError, load_predictors
 
 
 class Transport(enum.StrEnum):
@@ -81,12 +82,34 @@ class TcuLaunch:
     :param excite: identification mode at this operating point (``slip``, ``locked``).
     :param excite_seed: seed of the excitation.
     :param excite_duration_s: length of the excitation, s.
+    :param predictor: imsr's predictor file (``None``: the shipped one).
     """
+
+    def __post_init__(self) -> None:
+        if self.predictor is not None and self.strategy != "imsr":
+            raise RunError("--predictor is for the imsr strategy")
+
+    @property
+    def uses_predictor(self) -> bool:
+        return self.strategy == "imsr" and self.excite is None
+
+    def predictor_sha256(self) -> str | None:
+        """The checked predictor file's SHA-256 (imsr), ``None`` for the others.
+
+        :raises RunError: the file is missing or fails the TCU's checks (one line).
+        """
+        if not self.uses_predictor:
+            return None
+        try:
+            return str(load_predictors(self.predictor).meta["sha256"])
+        except (OSError, PredictorError) as exc:
+            raise RunError(f"cannot use the predictor: {exc}") from None
 
     strategy: str = "imsr"
     excite: str | None = None
     excite_seed: int = 0
     excite_duration_s: float = 4.0
+    predictor: str | None = None
 
     @property
     def label(self) -> str:
@@ -96,6 +119,8 @@ class TcuLaunch:
     def argv(self) -> list[str]:
         """The ``tcu`` flags."""
         out = ["--strategy", self.strategy]
+        if self.predictor is not None:
+            out += ["--predictor", self.predictor]
         if self.excite is not None:
             out += ["--excite", self.excite, "--excite-seed", str(self.excite_seed),
                     "--excite-duration", repr(self.excite_duration_s)]
@@ -106,7 +131,7 @@ class TcuLaunch:
         core = None
         if self.excite is not None:
             core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed)
-        return TcuNode(contract, self.strategy, core=core)
+        return TcuNode(contract, self.strategy, core=core, predictor=self.predictor)
 
 
 @dataclass(frozen=True)
@@ -145,6 +170,7 @@ class RunSpec:
     miss_budget: int = 0
 
     def __post_init__(self) -> None:
+        self.tcu.predictor_sha256()  # a bad file stops here, before anything starts
         if self.transport is Transport.INPROC:
             if self.attach:
                 raise RunError("--attach needs a bus: --transport udp or socketcan")
@@ -209,6 +235,7 @@ class RunResult:
     settings: dict[str, object] = field(default_factory=dict)
     code_version: str = ""
     dbc_sha256: str = ""
+    predictor_sha256: str | None = None
     date: str = ""
     log: str = ""
     interrupted: bool = False
@@ -247,6 +274,7 @@ class RunResult:
             "settings": self.settings,
             "code_version": self.code_version,
             "dbc_sha256": self.dbc_sha256,
+            "predictor_sha256": self.predictor_sha256,
             "date": self.date,
         }
         if self.interrupted:
@@ -350,6 +378,7 @@ def run_one(
         settings=dataclasses.asdict(spec.scenario.settings),
         code_version=provenance.code_version(),
         dbc_sha256=provenance.dbc_sha256(),
+        predictor_sha256=spec.tcu.predictor_sha256(),
         date=date,
         log=str(log_path.relative_to(spec.out_dir)),
         interrupted=interrupted,

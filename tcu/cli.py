@@ -12,7 +12,7 @@ from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 from tcu.excitation import EXPERIMENTS, ExcitationCore
 from tcu.node import TcuNode
-from tcu.predictor import load_predictors
+from tcu.predictor import PredictorError, load_predictors
 from tcu.strategies.registry import STRATEGY_NAMES
 
 #: operating points of the identification mode
@@ -69,13 +69,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         unknown = [n for n in args.command_source if n not in contract.node_address]
         if unknown:
             parser.error(f"unknown node {unknown[0]!r}; valid: {', '.join(contract.node_address)}")
-    if args.predictor is not None:
-        if args.strategy != "imsr":
-            parser.error("--predictor is for --strategy imsr")
-        try:
+    if args.predictor is not None and args.strategy != "imsr":
+        parser.error("--predictor is for --strategy imsr")
+    if args.strategy == "imsr" and args.excite is None:
+        try:  # checked before the bus opens; imsr without its MPC would not be imsr
             load_predictors(args.predictor)
-        except (OSError, ValueError, KeyError) as exc:
-            print(f"tcu: cannot use predictor {args.predictor}: {exc}", file=sys.stderr)
+        except (OSError, PredictorError) as exc:
+            print(f"tcu: cannot use the predictor: {exc}", file=sys.stderr)
             return EXIT_FAILED
     core = None
     if args.excite is not None:

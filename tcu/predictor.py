@@ -26,7 +26,11 @@ excites the plant over the bus, the bench records the log, rebuilds the samples 
 
 from __future__ import annotations
 
+import hashlib
+import io
 import json
+import math
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,31 +66,99 @@ class PredictorSet:
     sample_ms: int
 
 
+class PredictorError(ValueError):
+    """A predictor file the TCU must not use; the message is one line naming the file."""
+
+
+def _finite_array(p: Path, data: np.lib.npyio.NpzFile, key: str) -> np.ndarray:
+    try:
+        value = np.asarray(data[key], dtype=float)
+    except KeyError:
+        raise PredictorError(f"{p}: no array {key}") from None
+    except (TypeError, ValueError) as exc:
+        raise PredictorError(f"{p}: {key} is not numeric ({exc})") from None
+    if not np.all(np.isfinite(value)):
+        raise PredictorError(f"{p}: {key} has non-finite values")
+    return value
+
+
+def _scale(p: Path, meta: dict[str, object], key: str, size: int) -> np.ndarray:
+    try:
+        value = np.asarray(meta[key], dtype=float)
+    except (TypeError, ValueError):
+        raise PredictorError(f"{p}: {key} is not a list of numbers") from None
+    if value.shape != (size,) or not np.all(np.isfinite(value)) or not np.all(value > 0):
+        raise PredictorError(f"{p}: {key} must be {size} finite positive numbers")
+    return value
+
+
 def load_predictors(path: Path | str | None = None) -> PredictorSet:
-    """Load a predictor file (``tcu --predictor FILE``; default: the shipped one).
+    """Load and check a predictor file (``tcu --predictor FILE``; default: the shipped
+    one). Refused unless it is a readable ``.npz`` of this format with every metadata
+    key, matrices of the shapes its horizons give, finite values, positive scales and a
+    positive sample time that is a whole number of ms.
 
     :param path: the ``.npz`` file, ``None`` for :func:`default_predictor_path`.
     :raises FileNotFoundError: no such file.
-    :raises ValueError: the file is not a predictor file of this format.
+    :raises PredictorError: the file is not a usable predictor file (one line).
     """
     p = Path(path) if path is not None else default_predictor_path()
-    with np.load(p, allow_pickle=False) as data:
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such predictor file")
+    try:
+        raw = p.read_bytes()
+        with np.load(io.BytesIO(raw), allow_pickle=False) as data:
+            meta = _metadata(p, data)
+            past, future = int(meta["past"]), int(meta["future"])  # type: ignore[call-overload]
+            m, lo = len(meta["inputs"]), len(meta["outputs"])  # type: ignore[arg-type]
+            if past < 1 or future < 1 or m != len(INPUT_NAMES) or lo != len(OUTPUT_NAMES):
+                raise PredictorError(f"{p}: horizons or input/output counts out of range")
+            preds = {}
+            for name in OPERATING_POINTS:
+                l_w = _finite_array(p, data, f"{name}_l_w")
+                l_u = _finite_array(p, data, f"{name}_l_u")
+                if l_w.shape != (future * lo, past * (lo + m)) or l_u.shape != (
+                    future * lo,
+                    future * m,
+                ):
+                    raise PredictorError(f"{p}: {name} predictor has the wrong shape")
+                preds[name] = SubspacePredictor(l_w, l_u, past, future, m, lo)
+    except (OSError, zipfile.BadZipFile, EOFError) as exc:
+        raise PredictorError(f"{p}: not a readable predictor archive ({exc})") from None
+    except ValueError as exc:
+        if isinstance(exc, PredictorError):
+            raise
+        raise PredictorError(f"{p}: not a predictor file ({exc})") from None
+    sample_s = meta["sample_time_s"]
+    if not isinstance(sample_s, int | float) or not math.isfinite(sample_s) or sample_s <= 0:
+        raise PredictorError(f"{p}: sample_time_s must be a positive number, not {sample_s!r}")
+    sample_ms = round(float(sample_s) * 1000)
+    if sample_ms < 1 or abs(sample_ms - float(sample_s) * 1000) > 1e-6:
+        raise PredictorError(f"{p}: sample_time_s {sample_s!r} is not a whole number of ms")
+    meta["sha256"] = hashlib.sha256(raw).hexdigest()
+    return PredictorSet(
+        preds,
+        meta,
+        _scale(p, meta, "input_scale", m),
+        _scale(p, meta, "output_scale", lo),
+        sample_ms,
+    )
+
+
+def _metadata(p: Path, data: np.lib.npyio.NpzFile) -> dict[str, object]:
+    try:
         meta = json.loads(str(data["meta"]))
-        if meta.get("format") != FORMAT_VERSION:
-            raise ValueError(f"{p}: predictor format {meta.get('format')!r}, "
-                             f"expected {FORMAT_VERSION}")
-        missing = [k for k in META_KEYS if k not in meta]
-        if missing:
-            raise ValueError(f"{p}: metadata lacks {missing}")
-        past, future = int(meta["past"]), int(meta["future"])
-        m, lo = len(meta["inputs"]), len(meta["outputs"])
-        preds = {}
-        for name in OPERATING_POINTS:
-            l_w, l_u = np.asarray(data[f"{name}_l_w"]), np.asarray(data[f"{name}_l_u"])
-            if l_w.shape != (future * lo, past * (lo + m)) or l_u.shape != (future * lo,
-                                                                               future * m):
-                raise ValueError(f"{p}: {name} predictor has the wrong shape")
-            preds[name] = SubspacePredictor(l_w, l_u, past, future, m, lo)
-    sample_ms = round(float(meta["sample_time_s"]) * 1000)
-    return PredictorSet(preds, meta, np.asarray(meta["input_scale"], float),
-                        np.asarray(meta["output_scale"], float), sample_ms)
+    except KeyError:
+        raise PredictorError(f"{p}: no metadata (meta)") from None
+    except json.JSONDecodeError as exc:
+        raise PredictorError(f"{p}: metadata is not JSON ({exc.msg})") from None
+    if not isinstance(meta, dict):
+        raise PredictorError(f"{p}: metadata is not a JSON object")
+    if meta.get("format") != FORMAT_VERSION:
+        raise PredictorError(
+            f"{p}: predictor format {meta.get('format')!r}, expected {FORMAT_VERSION}"
+        )
+    missing = [k for k in META_KEYS if k not in meta]
+    if missing:
+        raise PredictorError(f"{p}: metadata lacks {missing}")
+    return meta

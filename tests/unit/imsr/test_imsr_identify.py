@@ -6,6 +6,8 @@ The experiment itself runs over the bus: tests/node_pair/test_identify_bus.py.
 
 from __future__ import annotations
 
+import hashlib
+import json
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,13 @@ from bench.predictor_fit import INFO_KEYS, Record, identify_records, save_predic
 from dbc.enums import ClutchMode, EngineOverrideMode
 from tcu.excitation import EXPERIMENTS, ExcitationCore, excitation_levels
 from tcu.imsr_params import TorqueMpcCalibration
-from tcu.predictor import META_KEYS, OPERATING_POINTS, default_predictor_path, load_predictors
+from tcu.predictor import (
+    META_KEYS,
+    OPERATING_POINTS,
+    PredictorError,
+    default_predictor_path,
+    load_predictors,
+)
 from tcu.signals import TcuInputs
 
 
@@ -118,3 +126,47 @@ def test_load_rejects_missing_and_foreign_files(tmp_path: Path) -> None:
     np.savez(bad, meta=np.array('{"format": 99}'))
     with pytest.raises(ValueError, match="format"):
         load_predictors(bad)
+
+
+def _altered(tmp_path: Path, name: str, **changes: object) -> Path:
+    """The shipped predictor file with arrays or metadata keys replaced."""
+    with np.load(default_predictor_path(), allow_pickle=False) as data:
+        arrays = {k: np.asarray(data[k]) for k in data.files}
+    meta = json.loads(str(arrays["meta"]))
+    for key, value in changes.items():
+        if key in arrays and key != "meta":
+            arrays[key] = np.asarray(value)
+        else:
+            meta[key] = value
+    arrays["meta"] = np.array(json.dumps(meta))
+    out = tmp_path / name
+    np.savez(out, **arrays)  # type: ignore[arg-type]
+    return out
+
+
+def test_load_checks_the_file_before_the_tcu_uses_it(tmp_path: Path) -> None:
+    shipped = load_predictors()
+    truncated = tmp_path / "truncated.npz"
+    truncated.write_bytes(default_predictor_path().read_bytes()[:2000])
+    l_w = shipped.predictors["slip"].l_w
+    nan_l_w = l_w.copy()
+    nan_l_w[3, 4] = np.nan
+    cases = {
+        truncated: "not a readable predictor archive",
+        _altered(tmp_path, "nan.npz", slip_l_w=nan_l_w): "slip_l_w has non-finite values",
+        _altered(tmp_path, "inf.npz", locked_l_u=np.full_like(
+            shipped.predictors["locked"].l_u, np.inf)): "locked_l_u has non-finite values",
+        _altered(tmp_path, "shape.npz", slip_l_w=l_w[:, :-1]): "slip predictor has the wrong shape",
+        _altered(tmp_path, "dt0.npz", sample_time_s=0.0): "sample_time_s must be a positive",
+        _altered(tmp_path, "dtnan.npz", sample_time_s="fast"): "sample_time_s must be a positive",
+        _altered(tmp_path, "dtfrac.npz", sample_time_s=0.0025): "not a whole number of ms",
+        _altered(tmp_path, "scale.npz", input_scale=[1.0, 0.0, 1.0]): "input_scale must be 3",
+    }
+    for path, message in cases.items():
+        with pytest.raises(PredictorError, match=message):
+            load_predictors(path)
+
+
+def test_a_loaded_file_carries_its_sha256() -> None:
+    digest = hashlib.sha256(default_predictor_path().read_bytes()).hexdigest()
+    assert load_predictors().meta["sha256"] == digest

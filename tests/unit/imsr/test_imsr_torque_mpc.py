@@ -14,7 +14,7 @@ from tcu.imsr.torque_mpc import (
 )
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import TcuParams
-from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
+from tcu.ramps import TorqueUnloadRamps
 from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
 from tcu.strategies import imsr
 
@@ -35,13 +35,13 @@ def test_measured_outputs() -> None:
     assert torque == pytest.approx(200.0)  # the clutch pulls the engine up
 
 
-def test_strategy_uses_the_mpc_and_falls_back_without_a_file() -> None:
+def test_strategy_uses_the_mpc_and_refuses_to_run_without_its_file() -> None:
     s = imsr.build(TcuParams())
     assert isinstance(s.controller(Phase.TORQUE_UNLOAD), TorqueUnloadMpc)
     assert isinstance(s.controller(Phase.TORQUE_RECOVERY), TorqueRecoveryMpc)
-    s = imsr.build(TcuParams(), ImsrParams(predictor_path="/nonexistent/p.npz"))
-    assert isinstance(s.controller(Phase.TORQUE_UNLOAD), TorqueUnloadRamps)
-    assert isinstance(s.controller(Phase.TORQUE_RECOVERY), TorqueRecoveryRamps)
+    # no silent fall-back to the ramps: imsr without its MPC would not be imsr
+    with pytest.raises(FileNotFoundError, match="no such predictor file"):
+        imsr.build(TcuParams(), ImsrParams(predictor_path="/nonexistent/p.npz"))
 
 
 def _inputs(now: int, em: float = 400.0) -> PhaseInputs:
