@@ -13,20 +13,36 @@ In the manner of opendbc's ``CANPacker``/``CANParser``:
   sender not allowed to send that message, undecodable or out-of-range data.
   It feeds a :class:`~dbc.health.MessageHealth` and exposes :meth:`Parser.valid`.
 
+Two implementations behind that one interface. The reference, here: the bit
+placement of :class:`BitLayout` (a loop over the signals; cantools' scale and
+offset), the checked pack walk, :func:`dbc.e2e.message_crc`; generic and
+readable, checked against cantools by the tests. The fast path,
+:mod:`dbc.codec_fast`: the same work generated as straight-line code once per
+message layout, taken by default (``fast=True``) wherever it applies (every
+message of the shipped DBC); the reference handles the rest (a missing signal,
+which it names; a layout the generator has no exact literal for). ``fast=False``
+gives the reference alone: the tests compare the two frame by frame.
+
+The codec covers the contract's layouts: little-endian, integer, linear, not
+multiplexed (:meth:`BitLayout.supports`); any other message is refused when a
+packer or parser is built.
+
 Only whole frames cross this boundary; the cores above see decoded signals.
 """
 
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from collections import Counter
 from collections.abc import Callable, Collection, Iterable, Mapping
-from typing import Any, NamedTuple, cast
+from typing import NamedTuple, cast
 
 import can
 from cantools.database.can import Message, Signal
 
+from dbc import codec_fast
 from dbc.database import (
     CHECKSUM_SIGNAL,
     COUNTER_SIGNAL,
@@ -37,48 +53,49 @@ from dbc.database import (
 )
 from dbc.e2e import (
     COUNTER_MODULO,
-    CRC8_TABLE,
-    CRC8_XOR_OUT,
     crc_state,
     data_id_bytes,
     j1939_tsc1_checksum,
+    message_crc,
 )
-from dbc.errors import EncodeError
+from dbc.errors import ContractError, EncodeError
 from dbc.health import MessageHealth
 from dbc.j1939 import source_address
 
 SignalValues = Mapping[str, float]
 
 
-def decode_values(message: Message, data: bytes) -> dict[str, float]:
-    """Physical values of ``data`` (choices as numbers, not names).
-
-    :raises Exception: whatever cantools raises on undecodable data.
-    """
-    return cast(dict[str, float], message.decode(data, decode_choices=False, scaling=True))
-
-
 class BitLayout:
-    """Packs and unpacks an all-little-endian message with shifts and masks.
+    """Packs and unpacks an all-little-endian message with shifts and masks: the
+    codec's reference bit placement.
 
     cantools' ``Message.encode``/``decode`` cost about 10 us and 6 us a frame
     here, most of it generic dispatch; the nodes pack and parse thousands of
     frames per simulated second, so the bit placement of the (all Intel,
     non-multiplexed, integer) J1939 messages is done here, while the value
     conversion stays cantools' own (``signal.conversion``). Tests check the
-    bytes against cantools for every message.
+    bytes against cantools for every message. :attr:`fields` is what
+    :mod:`dbc.codec_fast` generates its functions from.
+
+    :raises ContractError: for a message :meth:`supports` refuses.
     """
 
-    __slots__ = ("fast_decode", "fields", "length", "padding")
+    __slots__ = ("fields", "length", "padding")
 
     def __init__(self, message: Message) -> None:
+        if not self.supports(message):
+            raise ContractError(
+                f"{message.name}: the codec packs little-endian, integer, linear signals "
+                "without multiplexing only"
+            )
         self.length = message.length
         used = 0
         for s in message.signals:
             used |= ((1 << s.length) - 1) << s.start
         #: unused bits are sent as 1, J1939's "not available" (cantools' padding=True)
         self.padding = ((1 << (8 * message.length)) - 1) & ~used
-        self.fields = tuple(
+        #: (name, start bit, mask, sign bit or 0, scale, offset) per signal, in order
+        self.fields: tuple[codec_fast.Field, ...] = tuple(
             (
                 s.name,
                 s.start,
@@ -88,11 +105,6 @@ class BitLayout:
                 s.conversion.offset,
             )
             for s in message.signals
-        )
-        #: :meth:`decode` as straight-line code for this layout (same values, for
-        #: data of exactly the message's length: shorter raises IndexError)
-        self.fast_decode: Callable[[bytes | bytearray], dict[str, float]] = (
-            _compile_decode(self.fields) or self.decode
         )
 
     @staticmethod
@@ -130,142 +142,6 @@ class BitLayout:
                 raw -= mask + 1
             out[name] = raw * scale + offset
         return out
-
-
-def _literal(value: object) -> str | None:
-    """Source text that evaluates to exactly ``value`` (an int or a float), or None."""
-    if type(value) is int or (type(value) is float and math.isfinite(value)):
-        return repr(value)
-    return None
-
-
-_COMPILED: dict[str, Callable[..., Any]] = {}  # source -> function: each layout once
-
-
-def _compile(
-    source: str, name: str, constants: Mapping[str, object] | None = None
-) -> Callable[..., Any]:
-    function = _COMPILED.get(source)
-    if function is None:
-        namespace: dict[str, Any] = dict(constants or {})
-        # the text is generated here from the DBC's numbers (no outside input)
-        exec(compile(source, f"<dbc.codec {name}>", "exec"), namespace)
-        function = _COMPILED[source] = namespace[name]
-    return function
-
-
-def _raw_field(start: int, mask: int, sign_bit: int) -> str:
-    """Source text of a little-endian field's raw value read from the payload's
-    bytes ``d`` (small ints: cheaper than shifting one 64-bit int per field).
-
-    Equal to ``(int.from_bytes(d, "little") >> start) & mask`` (sign extended with
-    ``(raw ^ sign_bit) - sign_bit``, which equals ``raw - (mask + 1)`` when the sign
-    bit is set) for ``d`` of the message's length.
-    """
-    length = mask.bit_length()
-    first, shift = divmod(start, 8)
-    last = (start + length - 1) // 8
-    terms = [f"d[{first}]"] + [f"d[{i}] << {8 * (i - first)}" for i in range(first + 1, last + 1)]
-    raw = " | ".join(terms)
-    if shift:
-        raw = f"({raw}) >> {shift}" if len(terms) > 1 else f"{raw} >> {shift}"
-    if shift + length < 8 * len(terms):  # other fields share the top byte
-        raw = f"({raw}) & {mask}"
-    if sign_bit:
-        raw = f"(({raw}) ^ {sign_bit}) - {sign_bit}"
-    return raw
-
-
-def _physical(raw: str, scale: float, offset: float) -> str | None:
-    """Source text of ``raw * scale + offset`` with cantools' numbers, leaving out
-    the operations that cannot change the value or its type (an int scale of 1, an
-    int offset of 0 after a positive scale: no -0.0 to turn into 0.0)."""
-    scale_text, offset_text = _literal(scale), _literal(offset)
-    if scale_text is None or offset_text is None:
-        return None
-    text = f"({raw})"
-    if not (type(scale) is int and scale == 1):
-        text = f"{text} * {scale_text}"
-    if not (type(offset) is int and offset == 0 and scale > 0):
-        text = f"{text} + {offset_text}"
-    return text
-
-
-def _compile_decode(
-    fields: tuple[tuple[str, int, int, int, float, float], ...],
-) -> Callable[[bytes | bytearray], dict[str, float]] | None:
-    """:meth:`BitLayout.decode` unrolled: one dict display, constants inline, the
-    fields read from the bytes (data of the message's length only), so the values
-    are the same numbers of the same types (tests compare with cantools)."""
-    items = []
-    for name, start, mask, sign_bit, scale, offset in fields:
-        value = _physical(_raw_field(start, mask, sign_bit), scale, offset)
-        if value is None:
-            return None
-        items.append(f"        {name!r}: {value},")
-    source = "\n".join(["def decode(d):", "    return {", *items, "    }"])
-    return cast(Callable[[bytes | bytearray], dict[str, float]], _compile(source, "decode"))
-
-
-def _crc8_expression(covered: Iterable[int], state: int) -> str:
-    """Source text of CRC-8 SAE J1850 over the payload bytes ``d[i]`` for ``i`` in
-    ``covered`` (in order), from the register ``state``, with the table as ``T``."""
-    expression = str(state)
-    for index in covered:
-        expression = f"T[{expression} ^ d[{index}]]"
-    return f"{expression} ^ {CRC8_XOR_OUT}"
-
-
-def _compile_crc8(covered: Iterable[int], state: int) -> Callable[[bytes | bytearray], int]:
-    """CRC-8 SAE J1850 over the payload bytes ``covered`` from the register ``state``
-    (the data ID's), as one expression: what :func:`dbc.e2e.message_crc` computes,
-    without its loop (tests compare the two)."""
-    source = f"def crc8(d, T=_T):\n    return {_crc8_expression(covered, state)}"
-    return cast(Callable[[bytes | bytearray], int], _compile(source, "crc8", {"_T": CRC8_TABLE}))
-
-
-def _compile_pack(
-    fused: tuple[tuple[str, float, float, int, int, float, float], ...],
-    base: int,
-    length: int,
-    counter_start: int | None,
-    crc: tuple[int, tuple[int, ...], int] | None,
-) -> Callable[[SignalValues, int], bytearray | None] | None:
-    """The fused pack walk for the common case, unrolled: every value present and
-    inside its range gives the payload (with the rolling counter's value at
-    ``counter_start`` and, if ``crc`` = (CRC byte, covered bytes, data ID state) is
-    given, the CRC); anything else gives ``None`` (or KeyError) and
-    :meth:`Packer.pack` takes the checked walk, which raises or saturates and
-    counts. No side effects either way."""
-    reads, checks, terms = [], [], [str(base)]
-    for i, (name, low, high, start, mask, scale, offset) in enumerate(fused):
-        texts = [_literal(x) for x in (low, high, scale, offset)]
-        if any(t is None for t in texts):
-            return None
-        low_t, high_t, scale_t, offset_t = texts
-        reads.append(f"    v{i} = signals[{name!r}]")
-        checks.append(f"{low_t} <= v{i} <= {high_t}")
-        terms.append(f"((round((v{i} - {offset_t}) / {scale_t}) & {mask}) << {start})")
-    if counter_start is not None:
-        terms.append(f"(counter << {counter_start})")
-    body = [f"        d = bytearray(({' | '.join(terms)}).to_bytes({length}, 'little'))"]
-    if crc is not None:
-        crc_byte, covered, state = crc
-        body.append(f"        d[{crc_byte}] = {_crc8_expression(covered, state)}")
-    source = "\n".join(
-        [
-            "def pack(signals, counter, T=_T):",
-            *reads,
-            f"    if {' and '.join(checks) or 'True'}:",
-            *body,
-            "        return d",
-            "    return None",
-        ]
-    )
-    return cast(
-        Callable[[SignalValues, int], "bytearray | None"],
-        _compile(source, "pack", {"_T": CRC8_TABLE}),
-    )
 
 
 class Reject(enum.Enum):
@@ -312,16 +188,16 @@ class _E2ELayout:
         "profile",
     )
 
-    def __init__(self, spec: MessageSpec) -> None:
+    def __init__(self, spec: MessageSpec, fast: bool = True) -> None:
         self.profile = spec.e2e
         self.data_id = data_id_bytes(spec.pgn)
         self.data_id_state = crc_state(self.data_id)  # the constant prefix, once
         self.counter_byte = self.counter_shift = 0
         self.crc_byte = self.checksum_byte = self.checksum_shift = 0
-        #: CRC-8 SAE J1850 of the data ID and the payload around the CRC byte: what
-        #: :func:`dbc.e2e.message_crc` gives, as straight-line code for this layout
-        #: (the hot path of every pack and parse; payloads of the message's length
-        #: only); ``None`` without a CRC
+        #: CRC-8 SAE J1850 of the data ID and the payload around the CRC byte:
+        #: :func:`dbc.e2e.message_crc`, or with ``fast`` the same as straight-line
+        #: code for this layout (the hot path of every pack and parse; payloads of
+        #: the message's length only); ``None`` without a CRC
         self.crc8: Callable[[bytes | bytearray], int] | None = None
         #: the payload bytes the CRC covers, in order (all but the CRC byte)
         self.crc_covered: tuple[int, ...] = ()
@@ -332,7 +208,15 @@ class _E2ELayout:
         if spec.e2e is E2EProfile.CRC8_SAE_J1850:
             self.crc_byte = spec.message.get_signal_by_name(CRC_SIGNAL).start // 8
             self.crc_covered = tuple(i for i in range(spec.message.length) if i != self.crc_byte)
-            self.crc8 = _compile_crc8(self.crc_covered, self.data_id_state)
+            if fast:
+                self.crc8 = codec_fast.crc8_function(self.crc_covered, self.data_id_state)
+            else:
+                self.crc8 = functools.partial(
+                    message_crc,
+                    self.data_id,
+                    crc_byte=self.crc_byte,
+                    data_id_state=self.data_id_state,
+                )
         else:
             checksum = spec.message.get_signal_by_name(CHECKSUM_SIGNAL)
             self.checksum_byte, self.checksum_shift = divmod(checksum.start, 8)
@@ -359,77 +243,46 @@ class _E2ELayout:
 class _TxMessage:
     """Pre-computed packing data of one message for one sender."""
 
-    __slots__ = (
-        "base",
-        "bits",
-        "counter_bits",
-        "e2e",
-        "fast_data",
-        "frame_id",
-        "fused",
-        "has_e2e",
-        "length",
-        "limits",
-        "message",
-        "name",
-        "ranges",
-        "signal_names",
-    )
+    __slots__ = ("bits", "e2e", "fast_pack", "frame_id", "has_e2e", "limits", "name")
 
-    def __init__(self, spec: MessageSpec, source_address: int) -> None:
+    def __init__(self, spec: MessageSpec, source_address: int, fast: bool) -> None:
         self.name = spec.name
-        self.message = spec.message
-        self.bits = BitLayout(spec.message) if BitLayout.supports(spec.message) else None
+        self.bits = BitLayout(spec.message)
         self.frame_id = spec.frame_id(source_address)
-        self.e2e = _E2ELayout(spec)
+        self.e2e = _E2ELayout(spec, fast)
         self.has_e2e = spec.e2e is not E2EProfile.NONE
         reserved = {COUNTER_SIGNAL, CHECKSUM_SIGNAL, CRC_SIGNAL} if self.has_e2e else set()
-        self.signal_names = tuple(s.name for s in spec.message.signals if s.name not in reserved)
-        self.ranges = {
-            s.name: (
+        #: (signal, low, high) in signal order, the E2E signals left out: what the
+        #: checked walk goes through per frame (no DBC range: unbounded)
+        self.limits = tuple(
+            (
+                s.name,
                 float(s.minimum) if s.minimum is not None else -math.inf,
                 float(s.maximum) if s.maximum is not None else math.inf,
             )
             for s in spec.message.signals
             if s.name not in reserved
-        }
-        #: (signal, low, high) in signal order: what pack() walks per frame
-        self.limits = tuple((n, *self.ranges[n]) for n in self.signal_names)
-        #: the fused fast path of pack() (range check, saturation and bit placement
-        #: in one walk), for bit-layout messages whose signals all have finite ranges
-        #: (then a value inside its range is finite): (signal, low, high, start,
-        #: mask, scale, offset) per signal, the constant bits (padding, checksum 0)
-        #: and the counter's bits for each counter value
-        self.fused: tuple[tuple[str, float, float, int, int, float, float], ...] | None = None
-        #: the fused walk unrolled for values all present and in range, counter and
-        #: CRC included (_compile_pack): (values, counter) -> payload or None
-        self.fast_data: Callable[[SignalValues, int], bytearray | None] | None = None
-        self.base = 0
-        self.counter_bits: tuple[int, ...] = ()
-        self.length = spec.message.length
-        bounds = [b for _, low, high in self.limits for b in (low, high)]
-        if self.bits is not None and all(math.isfinite(b) for b in bounds):
-            placement = {f[0]: f[1:] for f in self.bits.fields}
-            self.fused = tuple(
-                (n, low, high, *_placement(placement[n])) for n, low, high in self.limits
-            )
-            self.base = self.bits.padding
-            if self.has_e2e:
-                check = (
-                    CRC_SIGNAL if self.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
-                )
-                self.base |= _raw_bits(placement[check], 0)
-                self.counter_bits = tuple(
-                    _raw_bits(placement[COUNTER_SIGNAL], c) for c in range(COUNTER_MODULO)
-                )
-            self.fast_data = self._compile_fast(placement)
+        )
+        #: the generated pack (dbc.codec_fast.pack_function), counter and CRC
+        #: included: (values, counter, clip) -> payload; only for messages whose
+        #: signals all have finite ranges (then a value inside its range is finite)
+        #: and a 4-bit raw counter
+        self.fast_pack: codec_fast.PackPayload | None = None
+        if fast:
+            self.fast_pack = self._fast_pack()
 
-    def _compile_fast(
-        self, placement: Mapping[str, tuple[int, int, int, float, float]]
-    ) -> Callable[[SignalValues, int], bytearray | None] | None:
-        assert self.fused is not None
+    def _fast_pack(self) -> codec_fast.PackPayload | None:
+        if not all(math.isfinite(b) for _, low, high in self.limits for b in (low, high)):
+            return None
+        placement = {f[0]: f[1:] for f in self.bits.fields}
+        fields = tuple(
+            (n, low, high, *_start_mask_scale_offset(placement[n])) for n, low, high in self.limits
+        )
+        base = self.bits.padding
         counter_start = None
         if self.has_e2e:
+            check = CRC_SIGNAL if self.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
+            base |= _raw_bits(placement[check], 0)
             start, mask, _, scale, offset = placement[COUNTER_SIGNAL]
             if (scale, offset, mask) != (1, 0, COUNTER_MODULO - 1):
                 return None  # the raw counter is not the 4-bit value: the checked walk
@@ -437,10 +290,14 @@ class _TxMessage:
         crc = None
         if self.e2e.crc8 is not None:
             crc = (self.e2e.crc_byte, self.e2e.crc_covered, self.e2e.data_id_state)
-        return _compile_pack(self.fused, self.base, self.length, counter_start, crc)
+        return codec_fast.pack_function(
+            self.name, fields, base, self.bits.length, counter_start, crc
+        )
 
 
-def _placement(field: tuple[int, int, int, float, float]) -> tuple[int, int, float, float]:
+def _start_mask_scale_offset(
+    field: tuple[int, int, int, float, float],
+) -> tuple[int, int, float, float]:
     start, mask, _, scale, offset = field
     return start, mask, scale, offset
 
@@ -477,20 +334,25 @@ class Packer:
 
     :param contract: the loaded bus contract.
     :param node: the DBC node name whose source address goes into the IDs.
+    :param fast: pack with the generated functions where they apply
+        (:mod:`dbc.codec_fast`); ``False``: the reference walk alone (same frames).
     :raises KeyError: if ``node`` is not a DBC node.
+    :raises ContractError: a message the codec does not support.
     """
 
-    def __init__(self, contract: Contract, node: str) -> None:
+    def __init__(self, contract: Contract, node: str, *, fast: bool = True) -> None:
         if node not in contract.node_address:
             raise KeyError(f"unknown node {node!r}; known: {', '.join(contract.node_address)}")
         self.node = node
         self.source_address = contract.node_address[node]
         self._tx = {
-            spec.name: _TxMessage(spec, self.source_address) for spec in contract.messages.values()
+            spec.name: _TxMessage(spec, self.source_address, fast)
+            for spec in contract.messages.values()
         }
         self._counters: dict[str, int] = {}
         #: (message, signal) -> number of values clipped to the DBC range.
         self.saturations: Counter[tuple[str, str]] = Counter()
+        self._clip = self._saturated  # bound once: the generated pack's clip
 
     def reset(self) -> None:
         """Restart every rolling counter at 0 (as after an ECU power-up)."""
@@ -508,37 +370,43 @@ class Packer:
             tx = self._tx[name]
         except KeyError:
             raise EncodeError(f"unknown message {name!r}") from None
-        fast_data = tx.fast_data
-        if fast_data is not None:
-            counters = self._counters
-            counter = (counters.get(name, -1) + 1) % COUNTER_MODULO if tx.has_e2e else 0
-            try:
-                data = fast_data(signals, counter)
-            except KeyError:  # a missing signal: the checked walk names it
-                data = None
-            if data is not None:
-                if tx.has_e2e:
-                    counters[name] = counter
-                    if tx.e2e.crc8 is None:  # J1939 TSC1 checksum over the whole frame
-                        tx.e2e.seal(tx.frame_id, data)
-                return extended_frame(tx.frame_id, data)
-        fused = tx.fused
-        if fused is not None:
-            return self._pack_fused(tx, fused, name, signals)
+        fast_pack = tx.fast_pack
+        if fast_pack is None:
+            return self._pack_checked(tx, name, signals)
+        counters = self._counters
+        counter = (counters.get(name, -1) + 1) % COUNTER_MODULO if tx.has_e2e else 0
+        try:
+            data = fast_pack(signals, counter, self._clip)
+        except KeyError:  # a missing signal: the checked walk names it
+            return self._pack_checked(tx, name, signals)
+        if tx.has_e2e:
+            counters[name] = counter
+            if tx.e2e.crc8 is None:  # J1939 TSC1 checksum over the whole frame
+                tx.e2e.seal(tx.frame_id, data)
+        return extended_frame(tx.frame_id, data)
+
+    def _saturated(self, name: str, signal: str, value: float, low: float, high: float) -> float:
+        """``value``, outside [``low``, ``high``], clipped to it and counted.
+
+        :raises EncodeError: ``value`` is not finite.
+        """
+        if not math.isfinite(value):
+            raise EncodeError(f"{name}.{signal} is not finite: {value}")
+        self.saturations[(name, signal)] += 1
+        return low if value < low else high
+
+    def _pack_checked(self, tx: _TxMessage, name: str, signals: SignalValues) -> can.Message:
+        """The reference: each value checked (present, finite) and clipped to its
+        range in signal order, then placed by :meth:`BitLayout.encode` with the
+        counter, then sealed."""
         values: dict[str, float] = {}
         for signal, low, high in tx.limits:
             try:
                 value = signals[signal]
             except KeyError:
                 raise EncodeError(f"{name}: missing signal {signal}") from None
-            if not math.isfinite(value):
-                raise EncodeError(f"{name}.{signal} is not finite: {value}")
-            if value < low:
-                value = low
-                self.saturations[(name, signal)] += 1
-            elif value > high:
-                value = high
-                self.saturations[(name, signal)] += 1
+            if not (math.isfinite(value) and low <= value <= high):
+                value = self._saturated(name, signal, value, low, high)
             values[signal] = value
         if tx.has_e2e:
             counter = self._counters.get(name, -1) + 1
@@ -548,45 +416,9 @@ class Packer:
             values[
                 CRC_SIGNAL if tx.e2e.profile is E2EProfile.CRC8_SAE_J1850 else CHECKSUM_SIGNAL
             ] = 0
-        # Ranges were enforced above, so cantools' own range check is not repeated.
-        if tx.bits is not None:
-            data = tx.bits.encode(values)
-        else:
-            data = bytearray(tx.message.encode(values, scaling=True, padding=True, strict=False))
+        data = tx.bits.encode(values)
         if tx.has_e2e:
             tx.e2e.seal(tx.frame_id, data)
-        return extended_frame(tx.frame_id, data)
-
-    def _pack_fused(
-        self,
-        tx: _TxMessage,
-        fused: tuple[tuple[str, float, float, int, int, float, float], ...],
-        name: str,
-        signals: SignalValues,
-    ) -> can.Message:
-        """:meth:`pack` in one walk over the signals: the same checks, in the same
-        order, and the same bytes as the generic path (tests compare the two)."""
-        acc = tx.base
-        signal = ""
-        try:
-            for signal, low, high, start, mask, scale, offset in fused:
-                value = signals[signal]
-                if not low <= value <= high:  # NaN, infinities and saturation
-                    if not math.isfinite(value):
-                        raise EncodeError(f"{name}.{signal} is not finite: {value}")
-                    value = low if value < low else high
-                    self.saturations[(name, signal)] += 1
-                acc |= (round((value - offset) / scale) & mask) << start
-        except KeyError:
-            raise EncodeError(f"{name}: missing signal {signal}") from None
-        if tx.has_e2e:
-            counters = self._counters
-            counter = (counters.get(name, -1) + 1) % COUNTER_MODULO
-            counters[name] = counter
-            data = bytearray((acc | tx.counter_bits[counter]).to_bytes(tx.length, "little"))
-            tx.e2e.seal(tx.frame_id, data)
-        else:
-            data = bytearray(acc.to_bytes(tx.length, "little"))
         return extended_frame(tx.frame_id, data)
 
 
@@ -600,29 +432,19 @@ def extended_frame(frame_id: int, data: bytearray) -> can.Message:
 
 
 class _RxMessage:
-    __slots__ = (
-        "allowed",
-        "bits",
-        "decode",
-        "e2e",
-        "has_e2e",
-        "length",
-        "message",
-        "name",
-        "ranges",
-    )
+    __slots__ = ("allowed", "decode", "e2e", "has_e2e", "length", "name", "ranges")
 
-    def __init__(self, spec: MessageSpec, allowed: frozenset[int]) -> None:
+    def __init__(self, spec: MessageSpec, allowed: frozenset[int], fast: bool) -> None:
         self.name = spec.name
-        self.message = spec.message
-        self.bits = BitLayout(spec.message) if BitLayout.supports(spec.message) else None
-        #: payload of the message's length -> physical values (may raise on garbage)
-        self.decode: Callable[[bytes | bytearray], dict[str, float]] = (
-            self.bits.fast_decode if self.bits is not None else self._cantools_decode
-        )
+        bits = BitLayout(spec.message)
+        #: payload of the message's length -> physical values (may raise on garbage):
+        #: the generated decode (dbc.codec_fast) or the reference
+        self.decode: codec_fast.Decoder = bits.decode
+        if fast:
+            self.decode = codec_fast.decode_function(bits.fields) or bits.decode
         self.length = spec.dlc
         self.allowed = allowed
-        self.e2e = _E2ELayout(spec)
+        self.e2e = _E2ELayout(spec, fast)
         self.has_e2e = spec.e2e is not E2EProfile.NONE
         # half a resolution step of tolerance: the decoded value of a clipped raw value
         self.ranges = tuple(
@@ -630,9 +452,6 @@ class _RxMessage:
             for s in spec.message.signals
             if s.minimum is not None and s.maximum is not None and _can_exceed(s)
         )
-
-    def _cantools_decode(self, data: bytes | bytearray) -> dict[str, float]:
-        return decode_values(self.message, bytes(data))
 
 
 def _can_exceed(signal: Signal) -> bool:
@@ -666,7 +485,10 @@ class Parser:
     :param allowed_senders: per consumed message, the DBC nodes allowed to send
         it; by default the message's DBC senders.
     :param timeouts_ms: overrides of the health timeouts per message.
+    :param fast: decode (and check CRCs) with the generated functions
+        (:mod:`dbc.codec_fast`); ``False``: the reference alone (same results).
     :raises KeyError: on an unknown message or node name.
+    :raises ContractError: a consumed message the codec does not support.
     """
 
     def __init__(
@@ -676,6 +498,8 @@ class Parser:
         own_nodes: Collection[str] = (),
         allowed_senders: Mapping[str, Collection[str]] | None = None,
         timeouts_ms: Mapping[str, int] | None = None,
+        *,
+        fast: bool = True,
     ) -> None:
         self.contract = contract
         self.own_addresses = frozenset(contract.node_address[n] for n in own_nodes)
@@ -684,7 +508,8 @@ class Parser:
         for name in consumes:
             spec = contract.message(name)
             senders = allowed_senders.get(name, spec.senders)
-            self._rx[name] = _RxMessage(spec, frozenset(contract.node_address[s] for s in senders))
+            allowed = frozenset(contract.node_address[s] for s in senders)
+            self._rx[name] = _RxMessage(spec, allowed, fast)
         self._last_counter: dict[tuple[str, int], int] = {}
         self._routes: dict[int, _Route] = {}
         self.health = MessageHealth(
@@ -779,7 +604,7 @@ class Parser:
                 return None
         try:
             signals = rx.decode(data)
-        except Exception:  # cantools raises several types on garbage
+        except Exception:  # a decoder failing on garbage: counted, never raised
             self._reject(name, Reject.BAD_DATA)
             return None
         for signal, low, high in rx.ranges:

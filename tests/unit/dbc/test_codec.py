@@ -7,9 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dbc import database
-from dbc.codec import Packer, Parser, Reject
-from dbc.e2e import crc8_sae_j1850, j1939_tsc1_checksum
+from dbc import codec_fast, database
+from dbc.codec import BitLayout, Packer, Parser, Reject, _E2ELayout
+from dbc.database import E2EProfile
+from dbc.e2e import crc8_sae_j1850, data_id_bytes, j1939_tsc1_checksum, message_crc
 from dbc.errors import EncodeError
 
 CONTRACT = database.load()
@@ -239,9 +240,8 @@ def test_garbage_never_raises(name: str, data: bytes, source: int) -> None:
 @given(data=st.data())
 @pytest.mark.parametrize("name", sorted(CONTRACT.messages))
 def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
-    """The fast bit placement gives cantools' bytes and values for every message."""
-    from dbc.codec import BitLayout
-
+    """The reference bit placement and the generated decode give cantools' bytes and
+    values for every message."""
     message = CONTRACT.message(name).message
     assert BitLayout.supports(message)
     raw = {
@@ -257,58 +257,95 @@ def test_bit_layout_matches_cantools(name: str, data: st.DataObject) -> None:
     layout = BitLayout(message)
     assert bytes(layout.encode(physical)) == expected
     assert layout.decode(expected) == physical
-    assert layout.fast_decode is not layout.decode  # the unrolled decoder is in use
-    fast = layout.fast_decode(expected)
-    assert fast == physical
-    # the same numbers of the same types (an int stays an int, a float a float)
-    assert {k: type(v) for k, v in fast.items()} == {k: type(v) for k, v in physical.items()}
+    fast_decode = codec_fast.decode_function(layout.fields)
+    assert fast_decode is not None  # the generated decoder is in use
+    for decoded in (layout.decode(expected), fast_decode(expected)):
+        assert decoded == physical
+        # the same numbers of the same types (an int stays an int, a float a float)
+        assert {k: type(v) for k, v in decoded.items()} == {
+            k: type(v) for k, v in physical.items()
+        }
 
 
-def _generic_packer(node: str, walk: bool = False) -> Packer:
-    """A packer with the fast paths switched off: the generic reference path, or
-    (``walk``) the checked fused walk without its unrolled common case."""
-    packer = Packer(CONTRACT, node)
-    for tx in packer._tx.values():
-        tx.fast_data = None
-        if not walk:
-            tx.fused = None
-    return packer
+def _drawn_values(spec: database.MessageSpec, data: st.DataObject) -> dict[str, float]:
+    """Values of every signal but the E2E ones: in range, out of range, at the ends."""
+    values = {}
+    for s in spec.message.signals:
+        if s.name in ("Counter", "CRC", "Checksum"):
+            continue
+        low, high = float(s.minimum), float(s.maximum)
+        span = max(high - low, 1.0)
+        values[s.name] = data.draw(
+            st.one_of(
+                st.floats(low, high),
+                st.floats(low - span, high + span),
+                st.sampled_from([low, high]),
+                st.integers(int(low), int(high)) if high - low >= 1 else st.just(low),
+            )
+        )
+    return values
 
 
 @settings(max_examples=30, deadline=None)
 @given(data=st.data())
 @pytest.mark.parametrize("name", sorted(CONTRACT.messages))
-def test_fused_pack_matches_the_generic_path(name: str, data: st.DataObject) -> None:
+def test_fast_pack_matches_the_reference(name: str, data: st.DataObject) -> None:
     """Same bytes, counters and saturation counts, in and out of range, frame after frame."""
     spec = CONTRACT.message(name)
     node = spec.senders[0]
-    fast, walk, generic = Packer(CONTRACT, node), _generic_packer(node, True), _generic_packer(node)
-    assert fast._tx[name].fast_data is not None
+    fast, reference = Packer(CONTRACT, node), Packer(CONTRACT, node, fast=False)
+    assert fast._tx[name].fast_pack is not None and reference._tx[name].fast_pack is None
     for _ in range(3):
-        values = {}
-        for s in spec.message.signals:
-            if s.name in ("Counter", "CRC", "Checksum"):
-                continue
-            low, high = float(s.minimum), float(s.maximum)
-            span = max(high - low, 1.0)
-            values[s.name] = data.draw(
-                st.one_of(
-                    st.floats(low, high),
-                    st.floats(low - span, high + span),
-                    st.sampled_from([low, high]),
-                    st.integers(int(low), int(high)) if high - low >= 1 else st.just(low),
-                )
-            )
-        a, w, b = fast.pack(name, values), walk.pack(name, values), generic.pack(name, values)
+        values = _drawn_values(spec, data)
+        a, b = fast.pack(name, values), reference.pack(name, values)
         assert (a.arbitration_id, bytes(a.data), a.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
-        assert (w.arbitration_id, bytes(w.data), w.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
         assert a.is_extended_id and not a.is_remote_frame and not a.is_error_frame
-    assert fast.saturations == walk.saturations == generic.saturations
+    assert fast.saturations == reference.saturations
+    assert fast._counters == reference._counters
+
+
+@settings(max_examples=30, deadline=None)
+@given(data=st.data())
+@pytest.mark.parametrize("name", sorted(CONTRACT.messages))
+def test_reference_pack_matches_cantools(name: str, data: st.DataObject) -> None:
+    """The reference frame is cantools' encoding of the clipped values, with the
+    counter and the checksum or CRC of dbc.e2e."""
+    spec = CONTRACT.message(name)
+    values = _drawn_values(spec, data)
+    frame = Packer(CONTRACT, spec.senders[0], fast=False).pack(name, values)
+    clipped = {
+        s.name: min(max(values[s.name], float(s.minimum)), float(s.maximum))
+        for s in spec.message.signals
+        if s.name in values
+    }
+    e2e = {s.name for s in spec.message.signals} - set(values)
+    clipped.update(dict.fromkeys(e2e, 0))  # counter 0: the packer's first frame
+    expected = bytearray(spec.message.encode(clipped, padding=True, strict=False))
+    if spec.e2e is E2EProfile.CRC8_SAE_J1850:
+        crc_byte = spec.message.get_signal_by_name("CRC").start // 8
+        expected[crc_byte] = message_crc(data_id_bytes(spec.pgn), expected, crc_byte)
+    elif spec.e2e is E2EProfile.J1939_TSC1:
+        expected[7] |= j1939_tsc1_checksum(frame.arbitration_id, expected) << 4
+    assert bytes(frame.data) == bytes(expected)
+
+
+def test_fast_pack_saturates_without_the_reference_walk(monkeypatch: pytest.MonkeyPatch) -> None:
+    packer = Packer(CONTRACT, "TCU")
+
+    def no_walk(*args: object) -> None:
+        raise AssertionError("the reference walk was taken")
+
+    monkeypatch.setattr(packer, "_pack_checked", no_walk)
+    high = CONTRACT.message("SAC_CMD").message.get_signal_by_name("SacMotorVoltage").maximum
+    frame = packer.pack("SAC_CMD", sac_signals(high + 100.0))
+    assert packer.saturations == {("SAC_CMD", "SacMotorVoltage"): 1}
+    reference = Packer(CONTRACT, "TCU", fast=False).pack("SAC_CMD", sac_signals(high + 100.0))
+    assert bytes(frame.data) == bytes(reference.data)
 
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf"), float("-inf")])
-def test_fused_pack_refuses_like_the_generic_path(bad: float) -> None:
-    for packer in (Packer(CONTRACT, "TCU"), _generic_packer("TCU", True), _generic_packer("TCU")):
+def test_fast_pack_refuses_like_the_reference(bad: float) -> None:
+    for packer in (Packer(CONTRACT, "TCU"), Packer(CONTRACT, "TCU", fast=False)):
         with pytest.raises(EncodeError, match="SacMotorVoltage is not finite"):
             packer.pack("SAC_CMD", sac_signals(bad))
         values = sac_signals()
@@ -321,14 +358,35 @@ def test_fused_pack_refuses_like_the_generic_path(bad: float) -> None:
 @settings(max_examples=50, deadline=None)
 @given(payload=st.binary(min_size=8, max_size=8))
 def test_layout_crc8_equals_the_reference_message_crc(payload: bytes) -> None:
-    from dbc.codec import _E2ELayout
-    from dbc.database import E2EProfile
-    from dbc.e2e import message_crc
-
-    contract = database.load()
-    crc_specs = [s for s in contract.messages.values() if s.e2e is E2EProfile.CRC8_SAE_J1850]
+    crc_specs = [s for s in CONTRACT.messages.values() if s.e2e is E2EProfile.CRC8_SAE_J1850]
     assert crc_specs
     for spec in crc_specs:
-        layout = _E2ELayout(spec)
         data = payload[: spec.message.length]
-        assert layout.crc8(data) == message_crc(layout.data_id, data, layout.crc_byte)
+        for fast in (True, False):
+            layout = _E2ELayout(spec, fast)
+            assert layout.crc8 is not None
+            assert layout.crc8(data) == message_crc(layout.data_id, data, layout.crc_byte)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    st.sampled_from(sorted(CONTRACT.messages)),
+    st.binary(min_size=0, max_size=8),
+    st.integers(0, 255),
+    st.booleans(),
+)
+def test_fast_parse_matches_the_reference(name: str, data: bytes, source: int, seal: bool) -> None:
+    """The same verdicts, names, senders and values (of the same types) from the
+    generated decode and CRC as from the reference, on garbage and on sealed frames."""
+    frame_id = CONTRACT.message(name).frame_id(source)
+    spec = CONTRACT.message(name)
+    payload = bytearray(data)
+    if seal and len(payload) == spec.dlc:  # a valid checksum, whatever the content
+        _E2ELayout(spec, fast=False).seal(frame_id, payload)
+    results = []
+    for fast in (True, False):
+        parser = Parser(CONTRACT, list(CONTRACT.messages), own_nodes=["TCU"], fast=fast)
+        got = parser.parse(can.Message(arbitration_id=frame_id, data=payload), 0)
+        signals = None if got is None else {k: (v, type(v)) for k, v in got.signals.items()}
+        results.append((got is None or got[:2], signals, parser.rejections))
+    assert results[0] == results[1]
