@@ -340,19 +340,23 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args, rest = parser.parse_known_args(list(sys.argv[1:] if argv is None else argv))
     delegate: Callable[[list[str]], int] | None = getattr(args, "delegate", None)
-    if delegate is not None:
-        return delegate(rest)
-    if rest:
-        parser.error(f"unrecognized arguments: {' '.join(rest)}")
     handler: Callable[[argparse.Namespace], int] | None = getattr(args, "handler", None)
-    if handler is None:
+    if delegate is None and rest:
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    if delegate is None and handler is None:
         parser.print_help()
         return 2
     try:
+        if delegate is not None:
+            return delegate(rest)
+        assert handler is not None
         return handler(args)
     except BusLayerError as exc:
         print(f"bench: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # bench run handles SIGINT itself; the others end here
+        print(f"bench {args.command}: interrupted; what had finished is kept", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

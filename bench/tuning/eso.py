@@ -136,7 +136,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: arguments (default: ``sys.argv``).
     """
     parser = argparse.ArgumentParser(
-        prog="python -m bench.tuning.eso", description="Repeatable tuning of the IMSR ESO gains."
+        prog="bench tune eso", description="Repeatable tuning of the IMSR ESO gains."
     )
     add_budget_arguments(parser)
     parser.add_argument("--check", action="store_true",

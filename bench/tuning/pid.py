@@ -253,7 +253,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     :param argv: arguments (default: ``sys.argv``).
     """
     parser = argparse.ArgumentParser(
-        prog="python -m bench.tuning.pid", description="Repeatable tuning of the pid strategy."
+        prog="bench tune pid", description="Repeatable tuning of the pid strategy."
     )
     parser.add_argument("--loop", choices=("position", "speed", "both"), default="both")
     add_budget_arguments(parser)
