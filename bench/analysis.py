@@ -9,9 +9,11 @@ import numpy as np
 from bench.logread import RunLog
 from bench.metrics import (
     PhaseRecord,
+    ShiftMarks,
     ShiftMetrics,
     TrackingMetrics,
     jerk,
+    settle_end_ms,
     shift_marks,
     shift_metrics,
     tracking_metrics,
@@ -94,20 +96,50 @@ def phase_records(log: RunLog) -> list[PhaseRecord]:
             source_gear=int(stat["TcuSourceGear"][i]),
             target_gear=int(stat["TcuTargetGear"][i]),
             fail_reason=int(stat["TcuFailReason"][i]),
+            shift_aborted=bool(stat["TcuFltShiftAborted"][i]),
+            admission_refused=bool(stat["TcuFltAdmissionRefused"][i]),
+            safe_state=bool(stat["TcuFltSafeState"][i]),
         )
         for i, t in enumerate(stat.t_s)
     ]
 
 
 def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> list[ShiftMetrics]:
-    """Metrics of every shift in the log."""
+    """Metrics of every shift in the log (each settle window ends at the next t0)."""
     trace = trace or daq_trace(log)
     names = fail_reason_names(contract)
+    marks = shift_marks(phase_records(log))
+    next_starts: list[int | None] = [m.t0 for m in marks[1:]]
     return [
         shift_metrics(
-            marks, trace.t_s, trace.jerk_m_s3, trace.clutch_torque_nm, trace.slip_rpm, names
+            m,
+            trace.t_s,
+            trace.jerk_m_s3,
+            trace.clutch_torque_nm,
+            trace.slip_rpm,
+            names,
+            next_t0_ms=next_t0,
         )
-        for marks in shift_marks(phase_records(log))
+        for m, next_t0 in zip(marks, [*next_starts, None], strict=True)
+    ]
+
+
+@dataclass(frozen=True)
+class ShiftWindow:
+    """Where a shift's figures come from, ms: the shift window [t0, end] (end = t4 for
+    a completed shift) and the settle window [end, settle_end]."""
+
+    marks: ShiftMarks
+    settle_end_ms: int
+
+
+def shift_windows(log: RunLog, trace: DaqTrace) -> list[ShiftWindow]:
+    """The windows of every shift in the log, as :func:`shifts` uses them (for plots)."""
+    marks = shift_marks(phase_records(log))
+    next_starts: list[int | None] = [m.t0 for m in marks[1:]]
+    return [
+        ShiftWindow(m, settle_end_ms(m, next_t0, trace.t_s))
+        for m, next_t0 in zip(marks, [*next_starts, None], strict=True)
     ]
 
 

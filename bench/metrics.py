@@ -6,11 +6,35 @@ acceleration, clutch slip speed and clutch torque from the 1 kHz DAQ stream.
 
 * Phase durations: t0 (phase 1 entered) .. t1 (pickup) .. t2 (speed sync) ..
   t3 (engage) .. t3e (torque recovery) .. t4 (back to idle), in ms.
+* Windows, in ms, both ends included (a sample on a boundary counts for both
+  sides):
+
+  - the *shift window* [t0, t4]. A shift that did not complete has no t4: its
+    shift window ends where it ended (:attr:`ShiftMarks.end`: the TCU back to
+    idle, after the safe state if it went there, or the end of the record);
+  - the *settle window* [t4, t4 + :data:`SETTLE_WINDOW_MS`] (from ``end`` for a
+    shift that did not complete). It ends earlier at the next shift's t0 or at
+    the end of the DAQ record, whichever comes first (:func:`settle_end_ms`;
+    ``settle_ms`` in the metrics says how long it was).
+
 * Maximum jerk: the acceleration is low-pass filtered (zero-phase, 2nd-order
-  Butterworth at 10 Hz) over the whole record, then differentiated; the
-  reported value is the signed value of largest magnitude in the shift window
-  [t0, t4], in m/s^3.
-* Friction work: the integral of |T_cl (omega_e - omega_EM)| over [t0, t4], J.
+  Butterworth at 10 Hz) over the whole record, then differentiated; the signed
+  value of largest magnitude over the shift and settle windows is ``max_jerk``
+  (the contract's figure), over the shift window only ``max_jerk_shift``, and
+  per phase and the settle window ``max_jerk_by_phase``, in m/s^3.
+* Friction work: the integral of |T_cl (omega_e - omega_EM)| over the shift and
+  settle windows (``friction_work_j``), and over the shift window only
+  (``friction_work_shift_j``), J. The settle window is included because the clutch
+  can still slip after t4 and that slip is felt and wears the clutch: the
+  supervisor closes it in idle (an EV to hybrid engine start right after the
+  shift) and a locked clutch breaks away when the recovered torque exceeds its
+  static capacity (bench-accel 2->3 of the first build: 184 rpm and 1.1 kJ in
+  the 300 ms after t4).
+* Completion: a shift is completed only if the TCU went back to idle from torque
+  recovery (from the pickup for a shift to neutral) and reported no abort
+  between t0 and that return to idle: no fail reason of this shift, no
+  ShiftAborted flag, no safe state (phase or flag); see :func:`shift_marks`.
+  ``abort`` then names the reason by its DBC FailReason label.
 
 Pure functions on arrays and records; the recorder and the report call them.
 """
@@ -24,18 +48,26 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
+from dbc.enums import FailReason, Phase
+
 JERK_FILTER_HZ = 10.0  # Butterworth cut-off of the contract
 JERK_FILTER_ORDER = 2
 RAD_S_PER_RPM = math.pi / 30.0
 
-# TCU_STAT TcuPhase values (DBC VAL_ table)
-PHASE_IDLE = 0
-PHASE_TORQUE_UNLOAD = 1
-PHASE_PICKUP = 2
-PHASE_SPEED_SYNC = 3
-PHASE_ENGAGE = 4
-PHASE_TORQUE_RECOVERY = 5
-PHASE_SAFE_STATE = 6
+#: Settling time after t4 that belongs to the shift, ms (DESIGN.md section 8: a clunk
+#: right after the clutch locks is part of the shift). The clunk is the first swing of
+#: the driveline's shuffle mode once the dog teeth and the clutch carry the torque
+#: again; 300 ms holds its first half period in every gear (1.7 Hz in 1st: 294 ms;
+#: 4.4 Hz in 4th: 114 ms; 15 Hz in 8th: 33 ms; docs/model.md, driveline spring).
+SETTLE_WINDOW_MS = 300
+
+#: ``abort`` of a shift the TCU flagged as aborted (TcuFltShiftAborted) without giving
+#: a fail reason: the flag's name, as there is no FailReason label to give.
+ABORT_FLAG_ONLY = "ShiftAborted"
+#: ``abort`` of a shift that did not complete and had nothing reported against it: the
+#: record ended during the shift, or the TCU went back to idle from a phase that does
+#: not end a shift.
+ABORT_INCOMPLETE = "incomplete"
 
 
 def filtered_acceleration(accel: np.ndarray, sample_rate_hz: float) -> np.ndarray:
@@ -79,11 +111,30 @@ class PhaseRecord:
     """One TCU_STAT frame as the metrics need it."""
 
     t_ms: int
-    phase: int
+    phase: int  # TcuPhase
     shift_number: int
     source_gear: int
     target_gear: int
-    fail_reason: int
+    fail_reason: int  # TcuFailReason, 0 = none
+    shift_aborted: bool  # TcuFltShiftAborted
+    admission_refused: bool  # TcuFltAdmissionRefused
+    safe_state: bool  # TcuFltSafeState
+
+    @property
+    def reports_abort(self) -> bool:
+        """Whether this frame says the running shift failed: the safe state (phase or
+        flag), the ShiftAborted flag, or a fail reason that is not only the refusal of
+        another request (TcuFailReason with TcuFltAdmissionRefused set and ShiftAborted
+        clear: e.g. ShiftInProgress when the bench asked for another gear meanwhile;
+        the DBC's TcuFailReason is why "the last shift request was refused or the last
+        shift aborted")."""
+        refusal_only = self.admission_refused and not self.shift_aborted
+        return (
+            self.phase == Phase.SAFE_STATE
+            or self.safe_state
+            or self.shift_aborted
+            or (self.fail_reason != FailReason.NONE and not refusal_only)
+        )
 
 
 @dataclass(frozen=True)
@@ -98,82 +149,130 @@ class ShiftMarks:
     t2: int | None
     t3: int | None
     t3e: int | None
+    #: back to idle after a completed shift; ``None`` if it did not complete
     t4: int | None
-    #: the last tick seen in the shift (t4, or where it aborted or the record ended)
+    #: the last tick of the shift: t4, or where the TCU returned to idle after an
+    #: abort (after the safe state if it went there), or where the record ended
     end: int
     completed: bool
+    #: the first fail reason reported against this shift (TcuFailReason), 0 if none
     fail_reason: int
+    #: the TCU reported the safe state during the shift (TcuPhase or TcuFltSafeState)
+    safe_state: bool
+    #: the TCU set TcuFltShiftAborted during the shift
+    shift_aborted: bool
 
     def duration(self, start: int | None, stop: int | None) -> int | None:
         return None if start is None or stop is None else stop - start
 
 
+#: the mark a shift takes when its phase (TcuPhase value) is entered
+_MARK_OF_PHASE: dict[int, str] = {
+    Phase.PICKUP: "t1",
+    Phase.SPEED_SYNC: "t2",
+    Phase.ENGAGE: "t3",
+    Phase.TORQUE_RECOVERY: "t3e",
+}
+
+
+@dataclass
+class _OpenShift:
+    """A shift being read off the TCU_STAT stream (mutable; private to shift_marks)."""
+
+    first: PhaseRecord
+    marks: dict[str, int] = field(default_factory=dict)
+    fail_reason: int = FailReason.NONE
+    safe_state: bool = False
+    shift_aborted: bool = False
+
+    def note(self, rec: PhaseRecord) -> None:
+        """Take what ``rec`` reports against the shift (the first reason is kept)."""
+        if not rec.reports_abort:
+            return
+        self.safe_state |= rec.phase == Phase.SAFE_STATE or rec.safe_state
+        self.shift_aborted |= rec.shift_aborted
+        if self.fail_reason == FailReason.NONE:
+            self.fail_reason = rec.fail_reason
+
+    def close(self, end: int, finished: bool) -> ShiftMarks:
+        """The marks of the shift ending at ``end``; ``finished``: it went back to idle
+        from the phase that ends a shift."""
+        failed = self.fail_reason != FailReason.NONE or self.safe_state or self.shift_aborted
+        completed = finished and not failed
+        return ShiftMarks(
+            shift_number=self.first.shift_number,
+            source_gear=self.first.source_gear,
+            target_gear=self.first.target_gear,
+            t0=self.first.t_ms,
+            t1=self.marks.get("t1"),
+            t2=self.marks.get("t2"),
+            t3=self.marks.get("t3"),
+            t3e=self.marks.get("t3e"),
+            t4=end if completed else None,
+            end=end,
+            completed=completed,
+            fail_reason=self.fail_reason,
+            safe_state=self.safe_state,
+            shift_aborted=self.shift_aborted,
+        )
+
+
 def shift_marks(records: Iterable[PhaseRecord]) -> list[ShiftMarks]:
     """Cut the TCU_STAT stream into shifts and read their time marks.
 
-    A shift starts when the phase leaves idle for torque unload and ends when it
-    returns to idle after torque recovery (completed; for a shift to neutral, after
-    the pickup, which is then t2 and t4), or goes to the safe state or back to idle
-    from any other phase (aborted), or the record ends.
+    A shift starts when the phase leaves idle for torque unload and ends when the
+    phase returns to idle (through the safe state, if the TCU went there), or when
+    the record ends. It is completed only if it returned to idle from torque
+    recovery (for a shift to neutral, from the pickup, which is then t2 and t4) and
+    no frame from its t0 to its return to idle reported an abort
+    (:attr:`PhaseRecord.reports_abort`), whatever phase followed: a torque recovery
+    that times out goes back to idle with PhaseTimeout and is not completed.
     """
     out: list[ShiftMarks] = []
-    current: dict[str, int | None] | None = None
-    meta: tuple[int, int, int] = (0, 0, 0)
-    previous_phase = PHASE_IDLE
+    current: _OpenShift | None = None
+    previous_phase: int = Phase.IDLE
     last_t = 0
-    reason = 0
-
-    def close(end: int, completed: bool) -> None:
-        nonlocal current
-        assert current is not None
-        out.append(
-            ShiftMarks(
-                shift_number=meta[0],
-                source_gear=meta[1],
-                target_gear=meta[2],
-                t0=int(current["t0"] or 0),
-                t1=current["t1"],
-                t2=current["t2"],
-                t3=current["t3"],
-                t3e=current["t3e"],
-                t4=end if completed else None,
-                end=end,
-                completed=completed,
-                fail_reason=reason,
-            )
-        )
-        current = None
-
     for rec in records:
         last_t = rec.t_ms
-        if rec.phase != previous_phase:
-            if current is None and rec.phase == PHASE_TORQUE_UNLOAD:
-                current = {"t0": rec.t_ms, "t1": None, "t2": None, "t3": None, "t3e": None}
-                meta = (rec.shift_number, rec.source_gear, rec.target_gear)
-                reason = 0
-            elif current is not None:
-                mark = {
-                    PHASE_PICKUP: "t1",
-                    PHASE_SPEED_SYNC: "t2",
-                    PHASE_ENGAGE: "t3",
-                    PHASE_TORQUE_RECOVERY: "t3e",
-                }.get(rec.phase)
-                if mark is not None and current[mark] is None:
-                    current[mark] = rec.t_ms
-                elif rec.phase == PHASE_IDLE:
-                    to_neutral = meta[2] == 0 and previous_phase == PHASE_PICKUP
+        if current is None:
+            if rec.phase == Phase.TORQUE_UNLOAD and previous_phase != Phase.TORQUE_UNLOAD:
+                current = _OpenShift(rec)
+                current.note(rec)
+        else:
+            current.note(rec)
+            if rec.phase != previous_phase:
+                mark = _MARK_OF_PHASE.get(rec.phase)
+                if mark is not None and mark not in current.marks:
+                    current.marks[mark] = rec.t_ms
+                elif rec.phase == Phase.IDLE:
+                    to_neutral = (
+                        current.first.target_gear == 0 and previous_phase == Phase.PICKUP
+                    )
                     if to_neutral:  # a shift to neutral ends with the pickup (t2)
-                        current["t2"] = rec.t_ms
-                    close(rec.t_ms, completed=previous_phase == PHASE_TORQUE_RECOVERY or to_neutral)
-                elif rec.phase == PHASE_SAFE_STATE:
-                    reason = rec.fail_reason
-                    close(rec.t_ms, completed=False)
-            previous_phase = rec.phase
-        if current is not None and rec.fail_reason:
-            reason = rec.fail_reason
+                        current.marks["t2"] = rec.t_ms
+                    finished = previous_phase == Phase.TORQUE_RECOVERY or to_neutral
+                    out.append(current.close(rec.t_ms, finished))
+                    current = None
+        previous_phase = rec.phase
     if current is not None:
-        close(last_t, completed=False)
+        out.append(current.close(last_t, finished=False))
     return out
+
+
+def settle_end_ms(marks: ShiftMarks, next_t0_ms: int | None, daq_t_s: np.ndarray) -> int:
+    """End of the settle window of ``marks``, ms: t4 (or ``end``) + :data:`SETTLE_WINDOW_MS`,
+    or the next shift's t0, or the last DAQ sample, whichever comes first (never before
+    ``end``; ``end`` itself without DAQ samples).
+
+    :param next_t0_ms: t0 of the next shift in the record, ``None`` for the last one.
+    :param daq_t_s: sample times of the DAQ record, s.
+    """
+    stop = marks.end + SETTLE_WINDOW_MS
+    if next_t0_ms is not None:
+        stop = min(stop, next_t0_ms)
+    if daq_t_s.size == 0:
+        return marks.end
+    return max(marks.end, min(stop, round(float(daq_t_s[-1]) * 1e3)))
 
 
 @dataclass(frozen=True)
@@ -188,13 +287,23 @@ class ShiftMetrics:
     t3_t4_ms: int | None
     engage_ms: int | None
     total_ms: int | None
+    #: signed jerk of largest magnitude over the shift and settle windows, m/s^3
     max_jerk: float
+    #: the same over the shift window [t0, t4] only, m/s^3
+    max_jerk_shift: float
+    #: length of the settle window after t4, ms (:data:`SETTLE_WINDOW_MS` unless the
+    #: next shift or the record's end cut it)
+    settle_ms: int
+    #: clutch friction work over the shift and settle windows, J
     friction_work_j: float
+    #: the same over the shift window only, J
+    friction_work_shift_j: float
     completed: bool
     abort: str | None
     #: the signed jerk of largest magnitude within each phase the shift went through
-    #: (:data:`JERK_PHASES`), m/s^3: where :attr:`max_jerk` comes from
-    max_jerk_by_phase: dict[str, float] = field(default_factory=dict)
+    #: (:data:`JERK_PHASES`) and the settle window (``settle``), m/s^3: where
+    #: :attr:`max_jerk` comes from
+    max_jerk_by_phase: dict[str, float]
 
     def as_json(self) -> dict[str, object]:
         """The contract's field names (``from``/``to``, not Python's)."""
@@ -208,7 +317,10 @@ class ShiftMetrics:
             "engage_ms": self.engage_ms,
             "total_ms": self.total_ms,
             "max_jerk": round(self.max_jerk, 3),
+            "max_jerk_shift": round(self.max_jerk_shift, 3),
+            "settle_ms": self.settle_ms,
             "friction_work_j": round(self.friction_work_j, 1),
+            "friction_work_shift_j": round(self.friction_work_shift_j, 1),
             "completed": self.completed,
             "abort": self.abort,
             "max_jerk_by_phase": {k: round(v, 3) for k, v in self.max_jerk_by_phase.items()},
@@ -223,19 +335,50 @@ JERK_PHASES = (
     ("engage", "t3", "t3e"),
     ("recovery", "t3e", "t4"),
 )
+#: the name of the settle window in :attr:`ShiftMetrics.max_jerk_by_phase`
+SETTLE = "settle"
 
 
-def jerk_by_phase(marks: ShiftMarks, daq_t_s: np.ndarray, jerk_m_s3: np.ndarray
-                  ) -> dict[str, float]:
-    """Signed jerk of largest magnitude per phase (phases with both marks only; a
-    sample on a boundary counts for both neighbours)."""
+def jerk_by_phase(
+    marks: ShiftMarks, settle_end: int, daq_t_s: np.ndarray, jerk_m_s3: np.ndarray
+) -> dict[str, float]:
+    """Signed jerk of largest magnitude per phase (phases with both marks only) and in
+    the settle window ``[end, settle_end]`` (if it is not empty); a sample on a
+    boundary counts for both neighbours."""
     out = {}
     for name, start, stop in JERK_PHASES:
         a, b = getattr(marks, start), getattr(marks, stop)
         if a is None or b is None:
             continue
         out[name] = max_abs_signed(jerk_m_s3[window(daq_t_s, a / 1e3, b / 1e3)])
+    if settle_end > marks.end:
+        out[SETTLE] = max_abs_signed(
+            jerk_m_s3[window(daq_t_s, marks.end / 1e3, settle_end / 1e3)]
+        )
     return out
+
+
+def abort_label(marks: ShiftMarks, reason_names: Sequence[str]) -> str | None:
+    """``abort`` of a shift: ``None`` if it completed, else the DBC FailReason label of
+    its first reason, SafeState's label for a safe state without a reason,
+    :data:`ABORT_FLAG_ONLY` or :data:`ABORT_INCOMPLETE`.
+
+    :param reason_names: TcuFailReason labels indexed by value (from the DBC).
+    """
+
+    def label(value: int) -> str:
+        named = 0 <= value < len(reason_names) and reason_names[value]
+        return reason_names[value] if named else f"reason {value}"
+
+    if marks.completed:
+        return None
+    if marks.fail_reason != FailReason.NONE:
+        return label(marks.fail_reason)
+    if marks.safe_state:
+        return label(FailReason.SAFE_STATE)
+    if marks.shift_aborted:
+        return ABORT_FLAG_ONLY
+    return ABORT_INCOMPLETE
 
 
 def shift_metrics(
@@ -244,20 +387,19 @@ def shift_metrics(
     jerk_m_s3: np.ndarray,
     clutch_torque_nm: np.ndarray,
     slip_speed_rpm: np.ndarray,
-    reason_names: Sequence[str] | None = None,
+    reason_names: Sequence[str],
+    *,
+    next_t0_ms: int | None,
 ) -> ShiftMetrics:
-    """Metrics of one shift from its marks and the (already filtered) DAQ signals."""
-    mask = window(daq_t_s, marks.t0 / 1e3, marks.end / 1e3)
-    abort = None
-    if not marks.completed:
-        names = reason_names or ()
-        abort = (
-            names[marks.fail_reason]
-            if 0 <= marks.fail_reason < len(names)
-            else f"reason {marks.fail_reason}"
-        )
-        if marks.fail_reason == 0:
-            abort = "incomplete"
+    """Metrics of one shift from its marks and the (already filtered) DAQ signals.
+
+    :param reason_names: TcuFailReason labels indexed by value (from the DBC).
+    :param next_t0_ms: t0 of the next shift in the record (``None`` for the last one):
+        the settle window ends there at the latest.
+    """
+    settle_end = settle_end_ms(marks, next_t0_ms, daq_t_s)
+    shift = window(daq_t_s, marks.t0 / 1e3, marks.end / 1e3)
+    whole = window(daq_t_s, marks.t0 / 1e3, settle_end / 1e3)
     return ShiftMetrics(
         from_gear=marks.source_gear,
         to_gear=marks.target_gear,
@@ -267,13 +409,18 @@ def shift_metrics(
         t3_t4_ms=marks.duration(marks.t3, marks.t4),
         engage_ms=marks.duration(marks.t3, marks.t3e),
         total_ms=marks.duration(marks.t0, marks.t4),
-        max_jerk=max_abs_signed(jerk_m_s3[mask]),
+        max_jerk=max_abs_signed(jerk_m_s3[whole]),
+        max_jerk_shift=max_abs_signed(jerk_m_s3[shift]),
+        settle_ms=settle_end - marks.end,
         friction_work_j=friction_work_j(
-            daq_t_s[mask], clutch_torque_nm[mask], slip_speed_rpm[mask]
+            daq_t_s[whole], clutch_torque_nm[whole], slip_speed_rpm[whole]
+        ),
+        friction_work_shift_j=friction_work_j(
+            daq_t_s[shift], clutch_torque_nm[shift], slip_speed_rpm[shift]
         ),
         completed=marks.completed,
-        abort=abort,
-        max_jerk_by_phase=jerk_by_phase(marks, daq_t_s, jerk_m_s3),
+        abort=abort_label(marks, reason_names),
+        max_jerk_by_phase=jerk_by_phase(marks, settle_end, daq_t_s, jerk_m_s3),
     )
 
 

@@ -10,9 +10,11 @@ import pytest
 
 from bench.analysis import ANALYSIS_MESSAGES, daq_trace, shifts
 from bench.logread import read_log
+from bench.metrics import ShiftMetrics
 from bench.recorder import Recorder
 from dbc import database
 from dbc.codec import Packer
+from dbc.enums import FailReason
 
 CONTRACT = database.load()
 
@@ -86,3 +88,75 @@ def test_corrupted_frames_in_a_log_are_counted_not_used(tmp_path: Path) -> None:
     log = read_log(log_path, CONTRACT, ["DAQ"])
     assert len(log.get("DAQ")) == 98  # the garbage one and the one after it (counter skip)
     assert log.rejected == {"DAQ:bad_checksum": 1, "DAQ:counter_skipped": 1}
+
+
+def _record_tcu_stat(
+    log_path: Path, frames: dict[int, dict[str, float]], ticks: int
+) -> list[ShiftMetrics]:
+    """A log of ``ticks`` ms: DAQ at rest every tick, TCU_STAT every 10 ms and at each
+    tick of ``frames`` (tick -> the signals that change from then on); its shifts."""
+    recorder = Recorder(log_path, CONTRACT)
+    tcu, plant = Packer(CONTRACT, "TCU"), Packer(CONTRACT, "PLANT")
+    stat = _tcu_stat(0)
+    for tick in range(ticks):
+        daq = {"VehicleAccel": 0.0, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0}
+        recorder.record(plant.pack("DAQ", daq), tick - 1)
+        if tick in frames or tick % 10 == 0:
+            stat.update(frames.get(tick, {}))
+            recorder.record(tcu.pack("TCU_STAT", stat), tick)
+    recorder.close()
+    log = read_log(log_path, CONTRACT, ANALYSIS_MESSAGES)
+    assert log.rejected == {}
+    return shifts(log, CONTRACT)
+
+
+def test_a_recorded_recovery_time_out_is_not_completed(tmp_path: Path) -> None:
+    # torque recovery from 1200 ms, timed out after 1500 ms: back to idle with
+    # PhaseTimeout and ShiftAborted, as the TCU sends it
+    phases = {1000: 1, 1060: 2, 1120: 3, 1170: 4, 1200: 5}
+    frames: dict[int, dict[str, float]] = {t: {"TcuPhase": p} for t, p in phases.items()}
+    frames[2700] = {"TcuPhase": 0, "TcuFailReason": FailReason.PHASE_TIMEOUT,
+                    "TcuFltShiftAborted": 1}
+    (shift,) = _record_tcu_stat(tmp_path / "timeout.blf", frames, 3200)
+    assert not shift.completed and shift.abort == "PhaseTimeout"
+    assert shift.total_ms is None and shift.t3_t4_ms is None and shift.engage_ms == 30
+
+
+def test_a_recorded_safe_state_mid_shift_is_not_completed(tmp_path: Path) -> None:
+    frames: dict[int, dict[str, float]] = {
+        1000: {"TcuPhase": 1},
+        1060: {"TcuPhase": 2},
+        1120: {"TcuPhase": 6, "TcuFailReason": FailReason.FEEDBACK_LOST, "TcuFltShiftAborted": 1,
+               "TcuFltSafeState": 1},
+        1400: {"TcuPhase": 0, "TcuFltSafeState": 0},
+    }
+    (shift,) = _record_tcu_stat(tmp_path / "safe.blf", frames, 2000)
+    assert not shift.completed and shift.abort == "FeedbackLost"
+
+
+@pytest.mark.parametrize(
+    ("in_sync", "completed", "abort"),
+    [
+        # the bench asked for another gear meanwhile: refused, the shift goes on
+        ({"TcuFailReason": FailReason.SHIFT_IN_PROGRESS, "TcuFltAdmissionRefused": 1}, True,
+         None),
+        ({"TcuFltShiftAborted": 1}, False, "ShiftAborted"),
+        ({"TcuFltSafeState": 1}, False, "SafeState"),
+    ],
+)
+def test_the_recorded_flags_decide_completion(
+    tmp_path: Path, in_sync: dict[str, float], completed: bool, abort: str | None
+) -> None:
+    cleared = dict.fromkeys(in_sync, 0)
+    frames: dict[int, dict[str, float]] = {
+        1000: {"TcuPhase": 1},
+        1060: {"TcuPhase": 2},
+        1120: {"TcuPhase": 3},
+        1150: in_sync,
+        1160: cleared,
+        1170: {"TcuPhase": 4},
+        1200: {"TcuPhase": 5},
+        1340: {"TcuPhase": 0},
+    }
+    (shift,) = _record_tcu_stat(tmp_path / "flags.blf", frames, 2000)
+    assert (shift.completed, shift.abort) == (completed, abort)
