@@ -16,9 +16,32 @@ from pathlib import Path
 from typing import Any
 
 from bench import paper
-from bench.metrics import JERK_PHASES
+from bench.metrics import JERK_PHASES, SETTLE, SETTLE_WINDOW_MS
 
 Run = Mapping[str, Any]
+
+#: the windows the figures come from (bench.metrics): the shift and its settling, or the
+#: shift only
+WHOLE_WINDOW = f"t0..t4+{SETTLE_WINDOW_MS} ms"
+SHIFT_WINDOW = "t0..t4"
+#: row labels: the paper's, with the window of each jerk and friction figure
+ROW_LABELS = {
+    **paper.ROW_LABELS,
+    "max_jerk": f"Maximum jerk, {WHOLE_WINDOW} (m/s^3)",
+    "max_jerk_shift": f"Maximum jerk, {SHIFT_WINDOW} only (m/s^3)",
+    "friction_work_j": f"Friction work, {WHOLE_WINDOW} (J)",
+    "friction_work_shift_j": f"Friction work, {SHIFT_WINDOW} only (J)",
+}
+#: the paper's rows with ours of the shift window after each jerk figure
+JERK_ROWS = (*paper.ROWS, "max_jerk_shift")
+FRICTION_ROWS = ("friction_work_j", "friction_work_shift_j")
+WINDOWS_NOTE = (
+    f"Windows: maximum jerk and friction work are taken over {WHOLE_WINDOW} (the shift and "
+    f"its settling, cut at the next shift's t0 or the end of the log), the 'only' rows "
+    f"over {SHIFT_WINDOW}. A shift that did not complete has no t4: its shift window ends, "
+    "and its settle window starts, where the TCU was back to idle (or the log ended). The "
+    f"paper's figures stand beside the {WHOLE_WINDOW} rows."
+)
 
 
 def _fmt(value: object, digits: int = 0) -> str:
@@ -34,7 +57,7 @@ def _fmt(value: object, digits: int = 0) -> str:
 
 
 def _digits(row: str) -> int:
-    return 2 if row in ("max_jerk", "friction_work_j") else 0
+    return 2 if row in ("max_jerk", "max_jerk_shift", *FRICTION_ROWS) else 0
 
 
 def _find(runs: Iterable[Run], scenario: str, strategy: str) -> Run | None:
@@ -61,8 +84,8 @@ def table3(runs: Sequence[Run]) -> list[str]:
     """sim1, the three strategies, ours beside Table 3."""
     rows = []
     strategies = [s for s in paper.STRATEGIES if _find(runs, "sim1", s) is not None]
-    for row in (*paper.ROWS, "engage_ms", "friction_work_j"):
-        cells = [paper.ROW_LABELS[row]]
+    for row in (*JERK_ROWS, "engage_ms", *FRICTION_ROWS):
+        cells = [ROW_LABELS[row]]
         for strategy in strategies:
             shift = _single_shift(_find(runs, "sim1", strategy))
             ours = shift.get(row) if shift else None
@@ -81,9 +104,12 @@ def jerk_phase_table(runs: Sequence[Run], scenario: str = "sim1") -> list[str]:
     by_phase = {s: (sh or {}).get("max_jerk_by_phase") or {} for s, sh in shifts.items()}
     if not any(by_phase.values()):
         return []
-    rows = []
-    for name, _, _ in JERK_PHASES:
-        rows.append([name, *(_fmt(by_phase[s].get(name), 2) for s in strategies)])
+    windows = [(name, f"{start}..{stop}") for name, start, stop in JERK_PHASES]
+    windows.append((SETTLE, f"t4..t4+{SETTLE_WINDOW_MS} ms"))
+    rows = [
+        [f"{name} ({span})", *(_fmt(by_phase[s].get(name), 2) for s in strategies)]
+        for name, span in windows
+    ]
     return _markdown([f"{scenario}: max jerk by phase (m/s^3)", *strategies], rows)
 
 
@@ -102,6 +128,7 @@ def sim2_table(runs: Sequence[Run]) -> list[str]:
                     f"{_fmt(shift.get('total_ms'))} ({_fmt(ref.get('total_ms'))})",
                     f"{_fmt(shift.get('t2_t3_ms'))} ({_fmt(ref.get('t2_t3_ms'))})",
                     f"{_fmt(shift.get('max_jerk'), 2)} ({_fmt(ref.get('max_jerk'), 2)})",
+                    _fmt(shift.get("max_jerk_shift"), 2),
                     _fmt(shift.get("friction_work_j"), 1),
                 ]
             )
@@ -110,8 +137,9 @@ def sim2_table(runs: Sequence[Run]) -> list[str]:
         "strategy",
         "total ms (paper)",
         "sync t2~t3 ms (paper)",
-        "max jerk m/s^3 (paper)",
-        "friction work J",
+        f"max jerk {WHOLE_WINDOW} m/s^3 (paper)",
+        f"max jerk {SHIFT_WINDOW} m/s^3",
+        f"friction work {WHOLE_WINDOW} J",
     ]
     return _markdown(header, rows) if rows else []
 
@@ -160,8 +188,8 @@ def sweep_table(
     shifts = list(run["shifts"])
     header = ["item", *[f"{s['from']}->{s['to']}" for s in shifts]]
     rows = []
-    for row in (*paper.ROWS, "friction_work_j"):
-        cells = [paper.ROW_LABELS[row]]
+    for row in (*JERK_ROWS, *FRICTION_ROWS):
+        cells = [ROW_LABELS[row]]
         for s in shifts:
             key = f"{min(s['from'], s['to'])}-{max(s['from'], s['to'])}"
             theirs = reference.get(key, {}).get(row) if reference else None
@@ -200,12 +228,12 @@ def ratios(runs: Sequence[Run]) -> list[str]:
 
     rows = [
         (
-            "sim1 max jerk, imsr vs none",
+            f"sim1 max jerk ({WHOLE_WINDOW}), imsr vs none",
             _improvement(get("imsr", "max_jerk"), get("none", "max_jerk")),
             paper.RATIOS["jerk_imsr_vs_none_pct"],
         ),
         (
-            "sim1 max jerk, pid vs none",
+            f"sim1 max jerk ({WHOLE_WINDOW}), pid vs none",
             _improvement(get("pid", "max_jerk"), get("none", "max_jerk")),
             paper.RATIOS["jerk_pid_vs_none_pct"],
         ),
@@ -220,12 +248,12 @@ def ratios(runs: Sequence[Run]) -> list[str]:
             paper.RATIOS["total_imsr_vs_pid_pct"],
         ),
         (
-            "bench-accel mean friction work, imsr vs none",
+            f"bench-accel mean friction work ({WHOLE_WINDOW}), imsr vs none",
             _improvement(mean_work("imsr"), mean_work("none")),
             paper.RATIOS["friction_work_imsr_reduction_pct"],
         ),
         (
-            "bench-accel mean friction work, imsr vs pid",
+            f"bench-accel mean friction work ({WHOLE_WINDOW}), imsr vs pid",
             _improvement(mean_work("imsr"), mean_work("pid")),
             paper.RATIOS["friction_work_imsr_reduction_pct"],
         ),
@@ -279,6 +307,8 @@ def build_markdown(metrics: Mapping[str, Any], plots: Sequence[str] = ()) -> str
         "",
         "Our figures first, the paper's in parentheses (its Tables 3-6 and section 4).",
         "Every figure of ours is computed from the recorded bus log of the run.",
+        "",
+        WINDOWS_NOTE,
         "",
         "## Runs",
         "",
