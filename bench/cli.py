@@ -28,16 +28,6 @@ def _cmd_busload(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_sets(items: list[str]) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set needs KEY=VALUE, got {item!r}")
-        out[key.strip()] = value.strip()
-    return out
-
-
 def _cmd_run(args: argparse.Namespace) -> int:
     """The main job: scenarios x strategies, logs, metrics.json, report."""
     from tqdm import tqdm
@@ -49,7 +39,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from tcu.node import AVAILABLE_STRATEGIES
 
     try:
-        overrides = _parse_sets(args.set)
+        overrides = scenarios.parse_sets(args.set)  # typed, against the settings' ranges
         names = scenarios.expand(args.scenario or ["bench"])
         for name in names:  # every setting checked before the first run starts
             scenarios.build(name, overrides)

@@ -153,7 +153,7 @@ def _shift_figure(log_path: Path, title: str, out: Path) -> Path | None:
     handles, labels = axes.flat[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8)
     fig.suptitle(title)
-    fig.tight_layout(rect=(0.0, 0.06 if rows > 1 else 0.1, 1.0, 1.0))
+    fig.tight_layout(rect=(0.0, 0.04 if rows > 1 else 0.1, 1.0, 1.0))
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=90)
     plt.close(fig)

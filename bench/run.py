@@ -45,6 +45,7 @@ from dbc.transport import (
     private_udp_endpoint,
     resolve,
 )
+from plant_node.config import SettingValue
 from tcu.node import TcuNode
 
 TRANSPORTS = ("inproc", "udp", "socketcan")
@@ -103,7 +104,8 @@ class RunResult:
     transport: str
     clock: str
     seed: int
-    overrides: dict[str, str]
+    #: the ``--set`` values, typed (numbers, not their texts)
+    overrides: dict[str, SettingValue]
     sim_time_s: float
     wall_time_s: float
     frames: int
@@ -156,7 +158,7 @@ def run_one(
     transport: str,
     clock: str,
     out_dir: Path,
-    overrides: Mapping[str, str],
+    overrides: Mapping[str, SettingValue],
     channel: str | None = None,
     stop: StopFlag | None = None,
     on_tick: Callable[[int], None] | None = None,

@@ -9,8 +9,21 @@ TC1, LMC_CMD). No I/O, time passed in.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
+
+from plant_node import config as plant_config
+from plant_node.config import (
+    Allowed,
+    PlantConfig,
+    SettingError,
+    SettingValue,
+    allowed_values,
+    check_fields,
+    format_setting,
+    setting,
+)
 
 RUN_STOP, RUN_RUN, RUN_END = 0, 1, 2  # BENCH_CTRL BenchRunState
 MODE_EV, MODE_HYBRID, MODE_ENGINE = 0, 1, 2  # BENCH_CTRL DriveModeReq
@@ -19,7 +32,8 @@ SETTLE_MS = 500  # ms of steady driving recorded after the last shift
 
 
 class ScenarioError(ValueError):
-    """Unknown scenario or override (one-line message)."""
+    """Unknown scenario (one-line message; a bad setting is a
+    :class:`~plant_node.config.SettingError`)."""
 
 
 @dataclass(frozen=True)
@@ -50,36 +64,66 @@ class BenchCommand:
     disengage: bool = False  # TC1 DisengageDrivelineRequest: shift to neutral
 
 
+def _plant(name: str) -> Allowed:
+    """The plant's allowed values of a setting the scenario hands to the plant: the
+    plant's table is the one range of it."""
+    return allowed_values(PlantConfig)[name]
+
+
 @dataclass(frozen=True)
 class Settings:
-    """Scenario settings a user may override with ``--set KEY=VALUE``."""
+    """Scenario settings a user may override with ``--set KEY=VALUE``; each field's
+    allowed values are in its metadata (:func:`plant_node.config.setting`), checked on
+    construction."""
 
-    mass_kg: float = 25_000.0
-    grade_deg: float = 0.0
-    actuator_scale: float = 1.0
-    shift_noise_std_n: float = 0.0
-    seed: int = 0
-    torque_demand_nm: float = 800.0  # driver's demand at the gearbox input
-    timeout_s: float = 30.0  # a scenario that does not end by then is cut
+    mass_kg: float = setting(25_000.0, _plant("mass_kg"))
+    grade_deg: float = setting(0.0, _plant("grade_deg"))
+    actuator_scale: float = setting(1.0, _plant("actuator_scale"))
+    shift_noise_std_n: float = setting(0.0, _plant("shift_noise_std_n"))
+    seed: int = setting(0, _plant("seed"))
+    #: driver's demand at the gearbox input, Nm (bench-decel asks for its negative)
+    torque_demand_nm: float = setting(800.0, Allowed.number(
+        -2_900.0, 2_900.0, "Nm",
+        "the engine's 2300 Nm full load plus the EM's 600 Nm peak at the gearbox input, "
+        "either sign (negative: braking); inside BENCH_CTRL DriverTorqueDemand (+-6553 Nm)",
+    ))
+    #: a scenario that does not end by then is cut, s
+    timeout_s: float = setting(30.0, Allowed.number(
+        1.0, 600.0, "s",
+        "past the first shift request (0.5 s into sim1, sim2 and sim3: a shorter cap ends "
+        "them before they shift); ten minutes is seven times the longest scenario "
+        "(bench-accel, about 87 s; cap 120 s) and about 25 MB of log",
+    ))
+
+    def __post_init__(self) -> None:
+        check_fields(self, "scenario setting", SettingError)
 
     @classmethod
-    def from_overrides(cls, base: Settings, overrides: Mapping[str, str]) -> Settings:
-        """Apply ``KEY=VALUE`` strings.
+    def table(cls) -> dict[str, Allowed]:
+        """Each setting's allowed values, in field order."""
+        return allowed_values(cls)
 
-        :raises ScenarioError: a one-line message listing the valid keys.
+    @classmethod
+    def with_values(cls, base: Settings, values: Mapping[str, SettingValue]) -> Settings:
+        """``base`` with typed values (:func:`parse_sets`) applied, checked.
+
+        :raises SettingError: an unknown key (the valid ones listed) or a value out of
+            its range.
         """
-        valid = {f.name: f.type for f in dataclasses.fields(cls)}
-        values: dict[str, float | int] = {}
-        for key, text in overrides.items():
-            if key not in valid:
-                raise ScenarioError(f"unknown setting {key!r}; valid: {', '.join(sorted(valid))}")
-            try:
-                values[key] = int(text) if valid[key] in (int, "int") else float(text)
-            except ValueError:
-                raise ScenarioError(
-                    f"bad value {text!r} for {key}; valid: {', '.join(sorted(valid))}"
-                ) from None
-        return dataclasses.replace(base, **values)  # type: ignore[arg-type]
+        unknown = [key for key in values if key not in cls.table()]
+        if unknown:
+            raise SettingError(
+                f"scenario setting {unknown[0]}: unknown setting; valid: {', '.join(cls.table())}"
+            )
+        fields: dict[str, Any] = dict(values)  # typed per field by the table
+        return dataclasses.replace(base, **fields)
+
+
+def parse_sets(items: Sequence[str]) -> dict[str, SettingValue]:
+    """``bench run --set KEY=VALUE`` flags as typed values, each checked against
+    :class:`Settings`' table (a repeated key, an unknown key, a text that is not a
+    number, a value out of range: :class:`~plant_node.config.SettingError`, one line)."""
+    return plant_config.parse_sets(items, Settings.table())
 
 
 class Scenario:
@@ -93,14 +137,15 @@ class Scenario:
         self.done_at: int | None = None
 
     def plant_settings(self) -> dict[str, str]:
-        """``plant-node --set`` settings of the initial state."""
+        """``plant-node --set`` settings of the initial state (texts that read back
+        exactly, :func:`~plant_node.config.format_setting`)."""
         s = self.settings
         return {
-            "mass_kg": f"{s.mass_kg:g}",
-            "grade_deg": f"{s.grade_deg:g}",
-            "actuator_scale": f"{s.actuator_scale:g}",
-            "shift_noise_std_n": f"{s.shift_noise_std_n:g}",
-            "seed": str(s.seed),
+            "mass_kg": format_setting(s.mass_kg),
+            "grade_deg": format_setting(s.grade_deg),
+            "actuator_scale": format_setting(s.actuator_scale),
+            "shift_noise_std_n": format_setting(s.shift_noise_std_n),
+            "seed": format_setting(s.seed),
         }
 
     def _command(self, **changes: float | int) -> BenchCommand:
@@ -141,9 +186,9 @@ class SingleShift(Scenario):
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
         out.update(
-            gear=str(self.start_gear),
-            vehicle_speed_kmh=f"{self.speed_kmh:g}",
-            engine_on="true" if self.engine_on else "false",
+            gear=format_setting(self.start_gear),
+            vehicle_speed_kmh=format_setting(self.speed_kmh),
+            engine_on=format_setting(self.engine_on),
         )
         return out
 
@@ -192,9 +237,9 @@ class GearSweep(Scenario):
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
         out.update(
-            gear=str(self.requested),
-            vehicle_speed_kmh=f"{self.speed_kmh:g}",
-            engine_on="true" if self.engine_on else "false",
+            gear=format_setting(self.requested),
+            vehicle_speed_kmh=format_setting(self.speed_kmh),
+            engine_on=format_setting(self.engine_on),
         )
         return out
 
@@ -383,12 +428,18 @@ def expand(names: list[str]) -> list[str]:
     return out
 
 
-def build(name: str, overrides: Mapping[str, str]) -> Scenario:
-    """The scenario ``name`` with ``--set`` overrides applied.
+def build(name: str, values: Mapping[str, SettingValue]) -> Scenario:
+    """The scenario ``name`` with typed ``--set`` values (:func:`parse_sets`) applied;
+    the plant settings it makes are checked against the plant's table too, so that a
+    run that starts has settings the plant takes.
 
-    :raises ScenarioError: unknown scenario or setting.
+    :raises ScenarioError: an unknown scenario.
+    :raises SettingError: an unknown setting, or one out of the scenario's or the
+        plant's range.
     """
     spec = SCENARIOS.get(name)
     if spec is None:
         raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
-    return spec.build(Settings.from_overrides(spec.defaults, overrides))
+    scenario = spec.build(Settings.with_values(spec.defaults, values))
+    PlantConfig.from_overrides(scenario.plant_settings())
+    return scenario

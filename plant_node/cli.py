@@ -10,12 +10,17 @@ from collections.abc import Sequence
 from dbc import database
 from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
-from plant_node.config import PlantConfig, PlantConfigError
+from plant_node.config import PlantConfig, SettingError, allowed_values, parse_sets
 
 
 def settings_help() -> str:
-    """The ``--set`` keys with their defaults, from :class:`PlantConfig` itself."""
-    return ", ".join(f"{f.name} (default {f.default})" for f in dataclasses.fields(PlantConfig))
+    """The ``--set`` keys with their allowed values and defaults, from
+    :class:`PlantConfig`'s own table."""
+    table = allowed_values(PlantConfig)
+    return "; ".join(
+        f"{f.name} ({table[f.name].describe()}, default {f.default})"
+        for f in dataclasses.fields(PlantConfig)
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,15 +55,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    overrides: dict[str, str] = {}
-    for item in args.set:
-        key, sep, value = item.partition("=")
-        if not sep:
-            parser.error(f"--set needs KEY=VALUE, got {item!r}")
-        overrides[key.strip()] = value.strip()
-    try:
-        config = PlantConfig.from_overrides(overrides)
-    except PlantConfigError as exc:
+    try:  # the check bench run makes: typed, each key once, within the plant's ranges
+        config = PlantConfig.from_values(parse_sets(args.set, allowed_values(PlantConfig)))
+    except SettingError as exc:
         print(f"plant-node: {exc}", file=sys.stderr)
         return EXIT_FAILED
     if args.duration is not None and args.duration <= 0:

@@ -192,3 +192,58 @@ def test_repeated_strategies_run_in_the_order_given(tmp_path: Path) -> None:
     assert [r["strategy"] for r in _runs(out)] == ["pid", "none"]
     bad = _bench("run", "--strategy", "lqr", "--transport", "inproc", "--out", str(out))
     assert bad.returncode == 2 and "--strategy" in bad.stderr and "lqr" in bad.stderr
+
+
+#: the ``bench`` console script beside this interpreter (the venv's), as a user calls it
+BENCH_SCRIPT = Path(sys.executable).with_name("bench")
+
+
+@pytest.mark.parametrize(
+    ("sets", "key", "problem"),
+    [
+        (["mass_kg=0"], "mass_kg", "out of range, allowed 1000..60000 kg"),
+        (["mass_kg=-1"], "mass_kg", "out of range, allowed 1000..60000 kg"),
+        (["mass_kg=nan"], "mass_kg", "not a finite number, allowed 1000..60000 kg"),
+        (["mass_kg=inf"], "mass_kg", "not a finite number, allowed 1000..60000 kg"),
+        (["mass_kg=1e9"], "mass_kg", "out of range, allowed 1000..60000 kg"),
+        (["mass_kg=abc"], "mass_kg", "not a number, allowed 1000..60000 kg"),
+        (["grade_deg=90"], "grade_deg", "out of range, allowed -30..30 deg"),
+        (["actuator_scale=0"], "actuator_scale", "out of range, allowed 0.5..1.5"),
+        (["actuator_scale=-1"], "actuator_scale", "out of range, allowed 0.5..1.5"),
+        (["shift_noise_std_n=1e12"], "shift_noise_std_n", "out of range, allowed 0..2000 N"),
+        (["timeout_s=-1"], "timeout_s", "out of range, allowed 1..600 s"),
+        (["timeout_s=nan"], "timeout_s", "not a finite number, allowed 1..600 s"),
+        (["torque_demand_nm=nan"], "torque_demand_nm",
+         "not a finite number, allowed -2900..2900 Nm"),
+        (["seed=2", "seed=3"], "seed", "seed is given twice (also seed=2)"),
+        (["mass=9200"], "mass", "unknown setting; valid: mass_kg, grade_deg, actuator_scale, "
+         "shift_noise_std_n, seed, torque_demand_nm, timeout_s"),
+    ],
+)
+def test_a_bad_setting_stops_bench_run_before_anything_is_written(
+    tmp_path: Path, sets: list[str], key: str, problem: str
+) -> None:
+    assert BENCH_SCRIPT.exists(), "the package is installed in this interpreter's venv"
+    out = tmp_path / "out"
+    flags = [arg for item in sets for arg in ("--set", item)]
+    done = subprocess.run(  # noqa: PLW1510 - the return code is asserted
+        [str(BENCH_SCRIPT), "run", "--transport", "inproc", "--scenario", "sim1",
+         "--strategy", "none", *flags, "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == f"bench run: --set {sets[-1]}: {problem}\n"
+    assert f"--set {key}=" in done.stderr and done.stdout == ""
+    assert not out.exists()
+
+
+def test_settings_are_stored_as_typed_values(tmp_path: Path) -> None:
+    out = tmp_path / "r"
+    done = _bench("run", "--scenario", "sim3-noise", "--strategy", "none", "--transport",
+                  "inproc", "--no-plots", "--set", "mass_kg=9200", "--set", "seed=3",
+                  "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    (run,) = _runs(out)
+    assert run["overrides"] == {"mass_kg": 9200.0, "seed": 3} and run["seed"] == 3
+    assert isinstance(run["overrides"]["mass_kg"], float)  # type: ignore[index]
+    assert isinstance(run["overrides"]["seed"], int)  # type: ignore[index]

@@ -25,33 +25,35 @@ def test_overrides_parse_and_validate() -> None:
 
 
 @pytest.mark.parametrize(
-    ("overrides", "fragment"),
+    ("overrides", "message"),
     [
-        ({"mass": "9200"}, "unknown plant setting 'mass'"),
-        ({"mass_kg": "heavy"}, "bad value 'heavy' for plant setting 'mass_kg'"),
-        ({"mass_kg": "-1"}, "mass_kg=-1.0"),
-        ({"gear": "9"}, "gear=9"),
-        ({"engine_on": "maybe"}, "engine_on"),
-        ({"grade_deg": "nan"}, "grade_deg"),
+        ({"mass": "9200"}, "plant setting mass=9200: unknown setting; valid: gear, "
+         "vehicle_speed_kmh, mass_kg, grade_deg, extra_load_torque_nm, actuator_scale, "
+         "shift_noise_std_n, seed, engine_on, battery_soc"),
+        ({"mass_kg": "heavy"}, "plant setting mass_kg=heavy: not a number, allowed "
+         "1000..60000 kg"),
+        ({"mass_kg": "-1"}, "plant setting mass_kg=-1: out of range, allowed 1000..60000 kg"),
+        ({"gear": "9"}, "plant setting gear=9: out of range, allowed integers 0..8"),
+        ({"gear": "4.0"}, "plant setting gear=4.0: not an integer, allowed integers 0..8"),
+        ({"engine_on": "maybe"}, "plant setting engine_on=maybe: not true or false, allowed "
+         "true/false (1/0, yes/no, on/off)"),
+        ({"grade_deg": "nan"}, "plant setting grade_deg=nan: not a finite number, allowed "
+         "-30..30 deg"),
     ],
 )
-def test_bad_overrides_raise_a_one_line_value_error_listing_the_keys(
-    overrides: dict[str, str], fragment: str
-) -> None:
+def test_bad_overrides_raise_a_one_line_value_error(overrides: dict[str, str], message: str
+                                                    ) -> None:
     with pytest.raises(PlantConfigError) as caught:
         PlantConfig.from_overrides(overrides)
-    message = str(caught.value)
     assert isinstance(caught.value, ValueError)
-    assert fragment in message
-    assert "\n" not in message
-    for key in ("gear", "vehicle_speed_kmh", "mass_kg", "grade_deg", "actuator_scale",
-                "shift_noise_std_n", "seed", "engine_on"):
-        assert key in message
+    assert str(caught.value) == message
 
 
 def test_direct_construction_is_validated_too() -> None:
-    with pytest.raises(PlantConfigError, match="actuator_scale"):
+    with pytest.raises(PlantConfigError, match=r"^plant setting actuator_scale=3\.0: out of range"):
         PlantConfig(actuator_scale=3.0)
+    with pytest.raises(PlantConfigError, match="mass_kg='9200': not a number"):
+        PlantConfig(mass_kg="9200")  # type: ignore[arg-type]
 
 
 def test_initial_state_in_gear_with_the_engine_locked_to_the_input() -> None:
@@ -72,3 +74,22 @@ def test_initial_state_engine_off_in_neutral() -> None:
     m = Plant(PlantParams(), PlantConfig(gear=0, engine_on=False)).measurements()
     assert m.engine_speed_rpm == 0.0 and not m.engine_running
     assert m.engaged_gear == 0 and m.sleeve_position_mm == 0.0
+
+
+@pytest.mark.parametrize(
+    ("sets", "message"),
+    [
+        (["mass_kg=0"], "plant-node: --set mass_kg=0: out of range, allowed 1000..60000 kg"),
+        (["seed=1", "seed=2"], "plant-node: --set seed=2: seed is given twice (also seed=1)"),
+        (["mass_kg=abc"], "plant-node: --set mass_kg=abc: not a number, allowed 1000..60000 kg"),
+        (["gear"], "plant-node: --set gear: needs KEY=VALUE"),
+    ],
+)
+def test_the_plant_node_cli_checks_its_settings_the_same_way(
+    sets: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from plant_node import cli
+
+    argv = [arg for item in sets for arg in ("--set", item)]
+    assert cli.main(argv) == 2  # before any bus is opened
+    assert capsys.readouterr().err == message + "\n"
