@@ -32,7 +32,7 @@ def test_every_value_table_has_exactly_one_enum() -> None:
         (m.name, s.name) for m in contract.db.messages for s in m.signals if s.choices
     ]
     owners = {t: [cls for cls, ts in enums.BUS_ENUMS.items() if t in ts] for t in tables}
-    assert {t: len(o) for t, o in owners.items()} == {t: 1 for t in tables}
+    assert {t: len(o) for t, o in owners.items()} == dict.fromkeys(tables, 1)
 
 
 def test_every_enum_equals_its_tables() -> None:
