@@ -109,7 +109,6 @@ def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> li
     trace = trace or daq_trace(log)
     names = fail_reason_names(contract)
     marks = shift_marks(phase_records(log))
-    next_starts: list[int | None] = [m.t0 for m in marks[1:]]
     return [
         shift_metrics(
             m,
@@ -120,8 +119,13 @@ def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> li
             names,
             next_t0_ms=next_t0,
         )
-        for m, next_t0 in zip(marks, [*next_starts, None], strict=True)
+        for m, next_t0 in zip(marks, next_starts(marks), strict=True)
     ]
+
+
+def next_starts(marks: list[ShiftMarks]) -> list[int | None]:
+    """The t0 of the shift after each one, ms (``None`` after the last)."""
+    return [later.t0 for later in marks[1:]] + ([None] if marks else [])
 
 
 @dataclass(frozen=True)
@@ -136,10 +140,9 @@ class ShiftWindow:
 def shift_windows(log: RunLog, trace: DaqTrace) -> list[ShiftWindow]:
     """The windows of every shift in the log, as :func:`shifts` uses them (for plots)."""
     marks = shift_marks(phase_records(log))
-    next_starts: list[int | None] = [m.t0 for m in marks[1:]]
     return [
         ShiftWindow(m, settle_end_ms(m, next_t0, trace.t_s))
-        for m, next_t0 in zip(marks, [*next_starts, None], strict=True)
+        for m, next_t0 in zip(marks, next_starts(marks), strict=True)
     ]
 
 

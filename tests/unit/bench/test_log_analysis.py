@@ -160,3 +160,8 @@ def test_the_recorded_flags_decide_completion(
     }
     (shift,) = _record_tcu_stat(tmp_path / "flags.blf", frames, 2000)
     assert (shift.completed, shift.abort) == (completed, abort)
+
+
+def test_a_log_without_a_shift_has_no_shift_metrics(tmp_path: Path) -> None:
+    # e.g. a run whose TCU died before the first request (found by the udp kill test)
+    assert _record_tcu_stat(tmp_path / "none.blf", {}, 500) == []
