@@ -50,16 +50,6 @@ def _cmd_busload(args: argparse.Namespace) -> int:
     return 0
 
 
-def _parse_sets(items: list[str]) -> dict[str, str]:
-    out: dict[str, str] = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise ValueError(f"--set needs KEY=VALUE, got {item!r}")
-        out[key.strip()] = value.strip()
-    return out
-
-
 def _strategies(chosen: list[str] | None) -> list[str]:
     """The ``--strategy`` flags in the order given, each once; ``all`` is every one."""
     wanted = list(AVAILABLE_STRATEGIES) if not chosen or "all" in chosen else chosen
@@ -72,7 +62,7 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
 
     :raises ValueError, RunError: one line naming what is wrong.
     """
-    overrides = _parse_sets(args.set)
+    overrides = scenarios.parse_sets(args.set)  # typed, against the settings' ranges
     names = scenarios.expand(args.scenario or ["bench"])
     transport = Transport(args.transport)
     channel, port = choose_endpoint(transport, args.channel, args.port, args.attach)
