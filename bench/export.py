@@ -48,6 +48,7 @@ def export_log(
                 dlc=msg.dlc,
                 data=msg.data,
                 channel=channel,
+                is_rx=msg.is_rx,
                 check=False,
             )
             for writer in writers:

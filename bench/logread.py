@@ -8,6 +8,7 @@ timestamps and one array per signal.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Collection, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -60,7 +61,9 @@ def iter_log(path: Path) -> Iterator[can.Message]:
 
 
 def read_log(path: Path, contract: Contract, messages: Collection[str]) -> RunLog:
-    """Decode ``messages`` from the log at ``path``.
+    """Decode ``messages`` from the log at ``path``; times in s from the log's start
+    (the whole second of its first frame: the recorder's wall-clock origin), to the
+    microsecond.
 
     :raises OSError: if the file cannot be read.
     """
@@ -72,12 +75,16 @@ def read_log(path: Path, contract: Contract, messages: Collection[str]) -> RunLo
         name: {s.name: [] for s in contract.message(name).message.signals} for name in messages
     }
     frames = 0
+    origin: float | None = None
     for msg in iter_log(path):
         frames += 1
-        decoded = parser.parse(msg, round(msg.timestamp * 1000))
+        if origin is None:
+            origin = math.floor(msg.timestamp)
+        t_s = round((msg.timestamp - origin) * 1e6) / 1e6
+        decoded = parser.parse(msg, round(t_s * 1000))
         if decoded is None:
             continue
-        times[decoded.name].append(msg.timestamp)
+        times[decoded.name].append(t_s)
         columns = values[decoded.name]
         for signal, value in decoded.signals.items():
             columns[signal].append(value)

@@ -98,7 +98,7 @@ class BenchNode(CanNode):
             out = [self._frame(name, c) for name in self.schedule.due(tick)]
         if self.recorder is not None:
             for msg in out:
-                self.recorder.record(msg, tick)
+                self.recorder.record(msg, tick, sent=True)
         return out
 
     def _frame(self, name: str, c: BenchCommand) -> can.Message:

@@ -149,7 +149,10 @@ class Reject(enum.Enum):
 
     NOT_DATA_FRAME = "not_data_frame"  # remote, error, standard-ID or CAN FD frame
     UNKNOWN_ID = "unknown_id"
-    OWN_ECHO = "own_echo"  # our own frame delivered back (udp_multicast does this)
+    #: a frame under one of this node's own source addresses that it did not send
+    #: (J1939-81 address conflict: a second sender, a replay, a spoof); the drivers
+    #: drop the node's true echoes before the parser (dbc.runtime.bus_io.EchoFilter)
+    ADDRESS_CONFLICT = "address_conflict"
     FOREIGN_SOURCE = "foreign_source"  # sender address not allowed for this message
     WRONG_DLC = "wrong_dlc"
     BAD_CHECKSUM = "bad_checksum"
@@ -480,8 +483,9 @@ class Parser:
     :param contract: the loaded bus contract.
     :param consumes: names of the messages this node acts on; other known
         messages are ignored silently (they are for other nodes).
-    :param own_nodes: DBC names this process sends as; their frames coming back
-        are rejected as :attr:`Reject.OWN_ECHO`.
+    :param own_nodes: DBC names this process sends as; a frame under their
+        addresses reaching the parser was sent by someone else and is rejected as
+        :attr:`Reject.ADDRESS_CONFLICT` (the drivers have dropped the true echoes).
     :param allowed_senders: per consumed message, the DBC nodes allowed to send
         it; by default the message's DBC senders.
     :param timeouts_ms: overrides of the health timeouts per message.
@@ -544,7 +548,7 @@ class Parser:
             source = source_address(arbitration_id)
             rx = self._rx.get(spec.name)
             if source in self.own_addresses:
-                route = (spec.name, rx, Reject.OWN_ECHO, None)
+                route = (spec.name, rx, Reject.ADDRESS_CONFLICT, None)
             elif rx is None:
                 route = (spec.name, None, _IGNORED, None)
             elif source not in rx.allowed:

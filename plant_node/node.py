@@ -24,6 +24,7 @@ logged once when it starts.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from collections.abc import Mapping
@@ -192,7 +193,7 @@ class PlantNode(CanNode):
         """The parser's rejections; as time-outs, the commands whose loss made the
         plant's ECUs fall back (a command never received is not counted)."""
         report = super().bus_report()
-        return BusReport(report.rejected, dict(self.command_losses))
+        return dataclasses.replace(report, timeouts=dict(self.command_losses))
 
     # -------------------------------------------------------------------- step
     def step(self, tick: int) -> list[can.Message]:

@@ -14,6 +14,7 @@ clears its validity flag; the core then goes to its safe state.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Collection, Mapping
 from typing import Protocol
@@ -237,9 +238,7 @@ class TcuNode(CanNode):
     def bus_report(self) -> BusReport:
         """The parser's account with the safe-state entries."""
         report = super().bus_report()
-        return BusReport(
-            report.rejected, report.timeouts, safe_state_entries=self.safe_state_entries
-        )
+        return dataclasses.replace(report, safe_state_entries=self.safe_state_entries)
 
     # ------------------------------------------------------------ builders
     def _signals(self, name: str, o: TcuOutputs) -> dict[str, float]:

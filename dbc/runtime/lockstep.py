@@ -20,7 +20,14 @@ from dbc.database import Contract
 from dbc.enums import AckKind, SimState
 from dbc.errors import LockstepError
 from dbc.j1939 import pgn, source_address
-from dbc.runtime.bus_io import TRANSPORT_ERRORS, own_addresses, recv_counting_errors
+from dbc.runtime.bus_io import (
+    TRANSPORT_ERRORS,
+    EchoFilter,
+    echoes_own_frames,
+    own_addresses,
+    recv_counting_errors,
+    sender,
+)
 from dbc.runtime.node import Node
 from dbc.runtime.sim_protocol import (
     JOIN_RESEND_S,
@@ -65,11 +72,14 @@ class LockstepMaster:
         self.on_tick = on_tick
         self.sim = SimFrames(contract, node.identities[0])
         self.own = own_addresses(contract, node)
+        #: own frames coming back are dropped; others under our address reach the node
+        self.echo = EchoFilter(echoes_own_frames(bus))
+        self._send_frame = sender(bus, self.echo)
         self.stats = RuntimeStats(node.identities[0], "lockstep")
         self._due: tuple[frozenset[str], ...] | None = None  # set by run()
 
     def _handle(self, msg: can.Message, now_ms: int) -> tuple[str, int, AckKind] | None:
-        if source_address(msg.arbitration_id) in self.own:
+        if source_address(msg.arbitration_id) in self.own and self.echo.is_echo(msg):
             return None
         self.stats.frames_received += 1
         self.node.receive(msg, now_ms)
@@ -101,7 +111,7 @@ class LockstepMaster:
                 waiting.discard(ack[0])
 
     def _send(self, msg: can.Message) -> None:
-        self.bus.send(msg)
+        self._send_frame(msg)
         self.stats.frames_sent += 1
 
     def run(self, max_ticks: int | None = None) -> RuntimeStats:
@@ -117,7 +127,7 @@ class LockstepMaster:
             self.stats.join_s = time.perf_counter() - wall0
             self._due = self._due_table()
             wall0, cpu0 = time.perf_counter(), time.process_time()
-            send, step, stats, sync = self.bus.send, self.node.step, self.stats, self.sim.sync
+            send, step, stats, sync = self._send_frame, self.node.step, self.stats, self.sim.sync
             while True:
                 for msg in step(tick):
                     send(msg)
@@ -152,7 +162,7 @@ class LockstepMaster:
 
     def _abort(self, tick: int) -> None:
         try:
-            self.bus.send(self.sim.sync(tick, SimState.ABORT))
+            self._send_frame(self.sim.sync(tick, SimState.ABORT))
         except can.CanError:
             pass
 
@@ -164,6 +174,7 @@ class LockstepMaster:
             waiting = {n for n, period in self.participants.items() if tick % period == 0}
         stats, stop, sim, bus, monotonic = self.stats, self.stop, self.sim, self.bus, time.monotonic
         recv, receive, read_ack, own = bus.recv, self.node.receive, sim.read_ack, self.own
+        is_echo = self.echo.is_echo
         ack_pgn, ack_length = sim.ack_pgn, sim.ack_length
         source_of, pgn_of = source_address, pgn
         start = monotonic()
@@ -196,7 +207,7 @@ class LockstepMaster:
                 continue
             # _handle, inline: one iteration per frame heard
             arbitration_id = msg.arbitration_id
-            if source_of(arbitration_id) in own:
+            if source_of(arbitration_id) in own and is_echo(msg):
                 continue
             stats.frames_received += 1
             receive(msg, tick)
@@ -248,6 +259,8 @@ class LockstepParticipant:
         self.on_tick = on_tick
         self.sim = SimFrames(contract, node.identities[0])
         self.own = own_addresses(contract, node)
+        self.echo = EchoFilter(echoes_own_frames(bus))
+        self._send_frame = sender(bus, self.echo)
         self.master_name = MASTER_NODE
         self.stats = RuntimeStats(node.identities[0], "lockstep")
         #: the other participants' addresses: their frames of tick k end with their
@@ -317,7 +330,8 @@ class LockstepParticipant:
         silent_since = time.monotonic()
         # the per-frame path, looked up once (one iteration per frame heard)
         stats, stop, sim, bus, node = self.stats, self.stop, self.sim, self.bus, self.node
-        recv, send, receive, monotonic = bus.recv, bus.send, node.receive, time.monotonic
+        recv, send, receive, monotonic = bus.recv, self._send_frame, node.receive, time.monotonic
+        is_echo = self.echo.is_echo
         own, peers, period, timeout_s = self.own, self._peers, self.period_ms, self.timeout_s
         sync_pgn, sync_length = sim.sync_pgn, sim.sync_length
         source_of, pgn_of = source_address, pgn
@@ -358,7 +372,7 @@ class LockstepParticipant:
                     continue
                 arbitration_id = msg.arbitration_id
                 source = source_of(arbitration_id)
-                if source in own:
+                if source in own and is_echo(msg):
                     continue
                 stats.frames_received += 1
                 if msg.dlc != sync_length or pgn_of(arbitration_id) != sync_pgn:  # sim.is_sync

@@ -55,8 +55,8 @@ class Schedule:
 class BusReport:
     """A node's own account of the bus over a run (its ``bus`` entry in metrics.json).
 
-    :param rejected: frames dropped, by kind (:class:`~dbc.codec.Reject` values; the
-        process's own echoes are not rejections and are left out).
+    :param rejected: frames dropped, by kind (:class:`~dbc.codec.Reject` values;
+        address conflicts are counted apart).
     :param timeouts: alive -> timed-out transitions, by message.
     :param safe_state_entries: times the node entered its safe state (the TCU).
     :param address_conflicts: frames under the node's own source address that it did
@@ -187,12 +187,20 @@ class CanNode(Node):
         """Act on an accepted frame."""
 
     def bus_report(self) -> BusReport:
-        """The parser's rejections by kind and its message time-outs."""
+        """The parser's rejections by kind, its message time-outs and the frames under
+        the node's own addresses that it did not send (address conflicts)."""
         rejected: dict[str, int] = {}
+        conflicts = 0
         for (_, reason), n in self.parser.rejections.items():
-            if reason is not Reject.OWN_ECHO:
+            if reason is Reject.ADDRESS_CONFLICT:
+                conflicts += n
+            else:
                 rejected[reason.value] = rejected.get(reason.value, 0) + n
-        return BusReport(rejected=rejected, timeouts=dict(self.parser.health.timeouts))
+        return BusReport(
+            rejected=rejected,
+            timeouts=dict(self.parser.health.timeouts),
+            address_conflicts=conflicts,
+        )
 
     def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
         """Pack ``name`` as the identity of this process that sends it."""

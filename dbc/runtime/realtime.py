@@ -10,7 +10,13 @@ import can
 
 from dbc.database import Contract
 from dbc.j1939 import source_address
-from dbc.runtime.bus_io import TRANSPORT_ERRORS, own_addresses
+from dbc.runtime.bus_io import (
+    TRANSPORT_ERRORS,
+    EchoFilter,
+    echoes_own_frames,
+    own_addresses,
+    sender,
+)
 from dbc.runtime.gc_policy import SlackCollector, automatic_gc_off
 from dbc.runtime.node import TICK_S, Node
 from dbc.runtime.stats import RuntimeStats
@@ -77,6 +83,8 @@ class RealtimeLoop:
         self.clock = clock
         self.sleep = sleep
         self.own = own_addresses(contract, node)
+        self.echo = EchoFilter(echoes_own_frames(bus))
+        self._send_frame = sender(bus, self.echo)
         self.stats = RuntimeStats(node.identities[0], "realtime")
         #: the garbage collections in the slack (with ``manage_gc``)
         self.collector = SlackCollector(self.stats, clock, collect)
@@ -99,7 +107,7 @@ class RealtimeLoop:
                 continue
             if msg is None:
                 return
-            if source_of(msg.arbitration_id) in own:
+            if source_of(msg.arbitration_id) in own and self.echo.is_echo(msg):
                 continue
             stats.frames_received += 1
             receive(msg, now_ms)
@@ -117,7 +125,7 @@ class RealtimeLoop:
             self.stats,
             self.stop,
             self.node,
-            self.bus.send,
+            self._send_frame,
         )
         spin_s, budget_s, period = self.spin_s, self.deadline_budget_s, self.period_ms
         drain_before_s = self.drain_guard_s

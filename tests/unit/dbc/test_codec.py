@@ -131,10 +131,16 @@ def test_standard_and_remote_frames() -> None:
     assert sum(n for (_, r), n in parser.rejections.items() if r is Reject.NOT_DATA_FRAME) == 2
 
 
-def test_own_echo() -> None:
+def test_a_frame_under_our_own_address_is_an_address_conflict() -> None:
     parser = Parser(CONTRACT, ["SAC_CMD"], own_nodes=["TCU"])
     assert parser.parse(_frame(Packer(CONTRACT, "TCU")), 0) is None
-    assert parser.rejections[("SAC_CMD", Reject.OWN_ECHO)] == 1
+    assert parser.rejections[("SAC_CMD", Reject.ADDRESS_CONFLICT)] == 1
+    # a message we do not consume, under our address, is a conflict all the same
+    tcu_stat = CONTRACT.message("TCU_STAT")
+    other = can.Message(arbitration_id=tcu_stat.frame_id(CONTRACT.node_address["TCU"]),
+                        data=bytes(tcu_stat.dlc))
+    assert parser.parse(other, 0) is None
+    assert parser.rejections[("TCU_STAT", Reject.ADDRESS_CONFLICT)] == 1
 
 
 def test_foreign_source_address() -> None:
