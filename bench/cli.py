@@ -31,7 +31,7 @@ from dbc import busload, database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
 from dbc.runtime import StopFlag
-from tcu.node import AVAILABLE_STRATEGIES
+from tcu.strategies.registry import STRATEGY_NAMES
 
 #: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
 EXIT_INVALID = 3
@@ -52,7 +52,7 @@ def _cmd_busload(args: argparse.Namespace) -> int:
 
 def _strategies(chosen: list[str] | None) -> list[str]:
     """The ``--strategy`` flags in the order given, each once; ``all`` is every one."""
-    wanted = list(AVAILABLE_STRATEGIES) if not chosen or "all" in chosen else chosen
+    wanted = list(STRATEGY_NAMES) if not chosen or "all" in chosen else chosen
     return list(dict.fromkeys(wanted))
 
 
@@ -201,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--strategy",
         action="append",
-        choices=["none", "pid", "imsr", "all"],
+        choices=[*STRATEGY_NAMES, "all"],
         help="strategy (repeatable, run in the order given; default: all)",
     )
     run.add_argument(

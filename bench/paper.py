@@ -7,7 +7,11 @@ result of this bench: it is only printed next to them.
 
 from __future__ import annotations
 
-STRATEGIES = ("none", "pid", "imsr")
+from tcu.strategies.registry import STRATEGY_NAMES
+
+#: the paper compares the same three strategies the TCU runs (its "no active
+#: control", PID and IMSR), in the registry's order
+STRATEGIES = STRATEGY_NAMES
 ROWS = ("t0_t1_ms", "t1_t2_ms", "t2_t3_ms", "t3_t4_ms", "total_ms", "max_jerk")
 ROW_LABELS = {
     "t0_t1_ms": "t0~t1 (ms)",

@@ -59,9 +59,6 @@ CONSUMES = (
     "TC1",
     "BENCH_CTRL",
 )
-#: the strategies the node can run: the registry's (bench.cli reads this name until it
-#: imports :data:`tcu.strategies.registry.STRATEGY_NAMES`)
-AVAILABLE_STRATEGIES = STRATEGY_NAMES
 #: feedback groups -> the messages that must be alive for the group to be valid
 GROUPS = {
     "engine_valid": ("EEC1",),

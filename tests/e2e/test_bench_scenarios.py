@@ -8,12 +8,12 @@ import pytest
 
 from bench import scenarios
 from bench.run import RunSpec, TcuLaunch, run_one
-from tcu.node import AVAILABLE_STRATEGIES
+from tcu.strategies.registry import STRATEGY_NAMES
 
 pytestmark = pytest.mark.slow
 
 
-@pytest.mark.parametrize("strategy", AVAILABLE_STRATEGIES)
+@pytest.mark.parametrize("strategy", STRATEGY_NAMES)
 def test_bench_accel_completes_all_seven_upshifts(strategy: str, tmp_path: Path) -> None:
     scenario = scenarios.build("bench-accel", {})
     result = run_one(RunSpec("bench-accel", scenario, TcuLaunch(strategy), tmp_path))
