@@ -37,18 +37,10 @@ import numpy as np
 from bench.logread import read_log
 from bench.predictor_fit import Record, identify_records, save_predictors
 from bench.run import RunError, RunSpec, TcuLaunch, Transport, run_one
-from bench.scenarios import (
-    MODE_HYBRID,
-    RUN_END,
-    RUN_RUN,
-    BenchCommand,
-    Observation,
-    Scenario,
-    Settings,
-)
+from bench.scenarios import BenchCommand, Observation, Scenario, Settings
 from dbc import database
 from dbc.cli_common import CLOCKS, Clock
-from dbc.enums import ClutchState
+from dbc.enums import ClutchState, DriveMode, RunState
 from dbc.errors import BusLayerError
 from plant_node.node import BusInputs, commands_from_bus
 from tcu.excitation import EXPERIMENTS, ExcitationCore, OperatingPoint
@@ -88,8 +80,8 @@ class IdentificationScenario(Scenario):
 
     def update(self, obs: Observation) -> BenchCommand:
         return self._command(
-            run_state=RUN_END if obs.t_ms >= self.end_ms else RUN_RUN,
-            drive_mode=MODE_HYBRID,
+            run_state=RunState.END if obs.t_ms >= self.end_ms else RunState.RUN,
+            drive_mode=DriveMode.HYBRID,
             requested_gear=self.point.gear,
         )
 

@@ -11,10 +11,16 @@ from __future__ import annotations
 import can
 
 from bench.recorder import Recorder
-from bench.scenarios import RUN_END, BenchCommand, Observation, Scenario
+from bench.scenarios import BenchCommand, Observation, Scenario
 from dbc.codec import Decoded
 from dbc.database import Contract
-from dbc.enums import DisengageRequest, InhibitRequest, LoadMotorMode, LockupDisableRequest
+from dbc.enums import (
+    DisengageRequest,
+    InhibitRequest,
+    LoadMotorMode,
+    LockupDisableRequest,
+    RunState,
+)
 from dbc.runtime import CanNode
 
 CONSUMES = ("ETC2", "TCU_STAT", "EMT_SENS2", "LMC_STAT")
@@ -38,7 +44,7 @@ class BenchNode(CanNode):
         self.recorder = recorder
         self.period_ms = contract.period_ms(self.identities)
         self._obs: dict[str, float | None] = {}
-        self.command = BenchCommand()
+        self.command = scenario.initial_command()
         self._finished = False
         self._end_sent = False
         self.last_tick = -1
@@ -91,7 +97,7 @@ class BenchNode(CanNode):
             self.command = self.scenario.update(self.observation(tick - self.origin_ms))
         c = self.command
         out: list[can.Message] = []
-        if c.run_state == RUN_END and not self._end_sent:
+        if c.run_state == RunState.END and not self._end_sent:
             out.append(self._frame("BENCH_CTRL", c))  # at once, not at the next cycle
             self._end_sent = self._finished = True
         elif not self._end_sent:

@@ -1,3 +1,4 @@
+
 """Scenarios of DESIGN.md section 7 as small pure state machines.
 
 A scenario says how the plant starts (``plant-node --set`` settings) and, every
@@ -13,6 +14,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
+from dbc.enums import DriveMode, Phase, RunState
 from plant_node import config as plant_config
 from plant_node.config import (
     Allowed,
@@ -25,9 +27,6 @@ from plant_node.config import (
     setting,
 )
 
-RUN_STOP, RUN_RUN, RUN_END = 0, 1, 2  # BENCH_CTRL BenchRunState
-MODE_EV, MODE_HYBRID, MODE_ENGINE = 0, 1, 2  # BENCH_CTRL DriveModeReq
-PHASE_IDLE = 0  # TCU_STAT TcuPhase
 SETTLE_MS = 500  # ms of steady driving recorded after the last shift
 
 
@@ -53,8 +52,8 @@ class Observation:
 class BenchCommand:
     """What the bench sends: BENCH_CTRL, TC1 and LMC_CMD content."""
 
-    run_state: int = RUN_RUN
-    drive_mode: int = MODE_EV
+    run_state: RunState = RunState.RUN
+    drive_mode: DriveMode = DriveMode.EV
     pedal_pct: float = 0.0
     driver_torque_nm: float = 0.0  # at the gearbox input
     requested_gear: int = 0  # TC1 TransRequestedGear: the gear wanted (0 = neutral)
@@ -127,7 +126,7 @@ def parse_sets(items: Sequence[str]) -> dict[str, SettingValue]:
 
 
 class Scenario:
-    """Base: constant commands, ended by :meth:`update` returning ``RUN_END``."""
+    """Base: constant commands, ended by :meth:`update` returning ``RunState.END``."""
 
     name = "base"
     description = ""
@@ -147,6 +146,14 @@ class Scenario:
             "shift_noise_std_n": format_setting(s.shift_noise_std_n),
             "seed": format_setting(s.seed),
         }
+
+    def initial_command(self) -> BenchCommand:
+        """What the bench sends before the scenario starts (a realtime bench waits for
+        the nodes to be heard): the run stopped, and as the gear request the gear the
+        plant starts in, so nothing on the bus asks for a shift nobody meant (J1939-71
+        lets a TC1 request the present gear). Stopped, the TCU acts on no request."""
+        start_gear = PlantConfig.from_overrides(self.plant_settings()).gear
+        return self._command(run_state=RunState.STOP, requested_gear=start_gear)
 
     def _command(self, **changes: float | int) -> BenchCommand:
         s = self.settings
@@ -173,8 +180,8 @@ class SingleShift(Scenario):
         target_gear: int,
         speed_kmh: float,
         engine_on: bool,
-        mode_before: int,
-        mode_after: int,
+        mode_before: DriveMode,
+        mode_after: DriveMode,
         request_ms: int = 500,
     ) -> None:
         super().__init__(settings)
@@ -198,12 +205,12 @@ class SingleShift(Scenario):
         finished = (
             obs.t_ms >= self.request_ms
             and obs.current_gear == self.target_gear
-            and obs.tcu_phase == PHASE_IDLE
+            and obs.tcu_phase == Phase.IDLE
             and obs.shift_number > 0
         )
         end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
         return self._command(
-            run_state=RUN_END if end else RUN_RUN,
+            run_state=RunState.END if end else RunState.RUN,
             drive_mode=mode,
             driver_torque_nm=self.settings.torque_demand_nm,
             requested_gear=requested,
@@ -244,7 +251,7 @@ class GearSweep(Scenario):
         return out
 
     def update(self, obs: Observation) -> BenchCommand:
-        idle = obs.tcu_phase == PHASE_IDLE and obs.current_gear == self.requested
+        idle = obs.tcu_phase == Phase.IDLE and obs.current_gear == self.requested
         speed = obs.input_speed_rpm or 0.0
         if idle and self.requested != self.last_gear:
             if self.upshift and speed >= self.shift_rpm:
@@ -255,10 +262,10 @@ class GearSweep(Scenario):
         mode = self.mode_later if vehicle >= self.hybrid_above_kmh else self.mode_first
         if not self.upshift:
             mode = self.mode_later
-        finished = obs.current_gear == self.last_gear and obs.tcu_phase == PHASE_IDLE
+        finished = obs.current_gear == self.last_gear and obs.tcu_phase == Phase.IDLE
         end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
         return self._command(
-            run_state=RUN_END if end else RUN_RUN,
+            run_state=RunState.END if end else RunState.RUN,
             drive_mode=mode,
             driver_torque_nm=self.torque_nm,
             requested_gear=self.requested,
@@ -289,13 +296,13 @@ class Pickup(Scenario):
         finished = (
             disengage
             and obs.current_gear == 0
-            and obs.tcu_phase == PHASE_IDLE
+            and obs.tcu_phase == Phase.IDLE
             and obs.shift_number > 0
         )
         end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
         return self._command(
-            run_state=RUN_END if end else RUN_RUN,
-            drive_mode=MODE_HYBRID,
+            run_state=RunState.END if end else RunState.RUN,
+            drive_mode=DriveMode.HYBRID,
             driver_torque_nm=self.settings.torque_demand_nm,
             requested_gear=4,
             disengage=disengage,
@@ -320,14 +327,16 @@ def _sim3(s: Settings) -> Scenario:
 def _sim1(s: Settings) -> Scenario:
     # condition 1: 4 -> 5, the EM starts the engine through the clutch during the shift
     return SingleShift(
-        s, 4, 5, speed_kmh=40.0, engine_on=False, mode_before=MODE_EV, mode_after=MODE_HYBRID
+        s, 4, 5, speed_kmh=40.0, engine_on=False,
+        mode_before=DriveMode.EV, mode_after=DriveMode.HYBRID,
     )
 
 
 def _sim2(s: Settings) -> Scenario:
     # condition 2: climbing, engine running, hybrid mode
     return SingleShift(
-        s, 4, 5, speed_kmh=40.0, engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID
+        s, 4, 5, speed_kmh=40.0, engine_on=True,
+        mode_before=DriveMode.HYBRID, mode_after=DriveMode.HYBRID,
     )
 
 
@@ -338,8 +347,8 @@ def _accel(s: Settings) -> Scenario:
         speed_kmh=0.0,
         shift_rpm=1500.0,
         engine_on=False,
-        mode_first=MODE_EV,
-        mode_later=MODE_HYBRID,
+        mode_first=DriveMode.EV,
+        mode_later=DriveMode.HYBRID,
         hybrid_above_kmh=15.0,
         torque_nm=s.torque_demand_nm,
     )
@@ -352,8 +361,8 @@ def _decel(s: Settings) -> Scenario:
         speed_kmh=80.0,
         shift_rpm=900.0,
         engine_on=True,
-        mode_first=MODE_HYBRID,
-        mode_later=MODE_HYBRID,
+        mode_first=DriveMode.HYBRID,
+        mode_later=DriveMode.HYBRID,
         hybrid_above_kmh=0.0,
         torque_nm=-s.torque_demand_nm,
     )

@@ -183,11 +183,31 @@ class TcuNode(CanNode):
         self.safe_state_entries = 0
         self._end_requested = False
         self._tcu_address = contract.node_address["TCU"]
+        #: since when (ms) BENCH_CTRL has said the run is running; ``None`` while not
+        self._running_since_ms: int | None = None
+        self._tc1_ms: int | None = None  # when the latest TC1 arrived
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         self._latest[frame.name] = frame.signals
-        if frame.name == "BENCH_CTRL" and int(frame.signals["BenchRunState"]) == RunState.END:
-            self._end_requested = True
+        if frame.name == "BENCH_CTRL":
+            state = int(frame.signals["BenchRunState"])
+            if state == RunState.END:
+                self._end_requested = True
+            if state != RunState.RUN:
+                self._running_since_ms = None
+            elif self._running_since_ms is None:
+                self._running_since_ms = now_ms
+        elif frame.name == "TC1":
+            self._tc1_ms = now_ms
+
+    def _requests_live(self) -> bool:
+        """A TC1 counts only if it came while the run was running: a request sent
+        before the scenario started (or while it is stopped) is no request."""
+        return (
+            self._running_since_ms is not None
+            and self._tc1_ms is not None
+            and self._tc1_ms >= self._running_since_ms
+        )
 
     @property
     def finished(self) -> bool:
@@ -223,6 +243,9 @@ class TcuNode(CanNode):
         health.check(tick)  # counts timeouts
         e2e, foreign = self._node_faults(tick)
         inputs = inputs_from_bus(self._latest, alive, self.reference_torque_nm, e2e, foreign)
+        if not self._requests_live():  # no request yet: the present gear, as J1939-71 allows
+            present = inputs.gear_code if 1 <= inputs.gear_code <= 8 else 0
+            inputs = dataclasses.replace(inputs, requested_gear=present, disengage_request=False)
         out = self.core.update(inputs, tick)
         self.outputs = out
         if out.phase_changed and out.phase is Phase.SAFE_STATE:

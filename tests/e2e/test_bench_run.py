@@ -247,3 +247,35 @@ def test_settings_are_stored_as_typed_values(tmp_path: Path) -> None:
     assert run["overrides"] == {"mass_kg": 9200.0, "seed": 3} and run["seed"] == 3
     assert isinstance(run["overrides"]["mass_kg"], float)  # type: ignore[index]
     assert isinstance(run["overrides"]["seed"], int)  # type: ignore[index]
+
+
+@pytest.mark.udp
+def test_a_realtime_start_requests_no_shift_nobody_meant(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    """On the wall clock the bench waits for the nodes before its scenario starts; until
+    then it sends the run stopped and the present gear, so sim1 makes its one shift
+    (the first build sent neutral for 250 ms and the TCU pulled 4th out at 40 km/h)."""
+    import can
+
+    from dbc import database
+    from dbc.codec import Parser
+
+    group, port = udp_endpoint
+    result = _bench(
+        "run", "--clock", "realtime", "--scenario", "sim1", "--strategy", "none",
+        "--transport", "udp", "--channel", group, "--port", str(port),
+        "--miss-budget", "1000000",  # a loaded CI machine misses deadlines; not the point
+        "--out", str(tmp_path), "--no-plots",
+    )
+    assert result.returncode in (0, 3), result.stderr
+    (run,) = _runs(tmp_path)
+    assert [(s["from"], s["to"], s["completed"]) for s in run["shifts"]] == [(4, 5, True)]
+    contract = database.load()
+    parser = Parser(contract, ["TC1", "BENCH_CTRL"])
+    requests = []
+    for msg in can.LogReader(str(tmp_path / "logs" / "sim1-none.blf")):
+        frame = parser.parse(msg, 0)
+        if frame is not None and frame.name == "TC1":
+            requests.append(int(frame.signals["TransRequestedGear"]))
+    assert requests and set(requests) <= {4, 5} and requests[0] == 4

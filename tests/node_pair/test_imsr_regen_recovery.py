@@ -14,13 +14,15 @@ from functools import cache
 from pathlib import Path
 
 from bench.run import RunSpec, TcuLaunch, run_one
-from bench.scenarios import MODE_HYBRID, Settings, SingleShift
+from bench.scenarios import Settings, SingleShift
+from dbc.enums import DriveMode
 
 
 @cache
 def _recovery_ms(strategy: str, tmp: str) -> float:
     scenario = SingleShift(Settings(torque_demand_nm=-1200.0), 5, 4, speed_kmh=31.0,
-                           engine_on=True, mode_before=MODE_HYBRID, mode_after=MODE_HYBRID)
+                           engine_on=True, mode_before=DriveMode.HYBRID,
+                           mode_after=DriveMode.HYBRID)
     result = run_one(RunSpec("regen-down", scenario, TcuLaunch(strategy), Path(tmp)))
     (shift,) = result.shifts
     assert shift["completed"] and (shift["from"], shift["to"]) == (5, 4), shift

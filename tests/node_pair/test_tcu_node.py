@@ -6,7 +6,7 @@ import can
 import pytest
 
 from bench.node import BenchNode
-from bench.scenarios import MODE_HYBRID, Settings, SingleShift
+from bench.scenarios import Settings, SingleShift
 from dbc import database
 from dbc.codec import Decoded, Reject
 from dbc.enums import ClutchState, DriveMode, RunState
@@ -108,8 +108,8 @@ def test_a_tc1_from_a_foreign_address_changes_nothing() -> None:
         4,
         speed_kmh=30.0,
         engine_on=True,
-        mode_before=MODE_HYBRID,
-        mode_after=MODE_HYBRID,
+        mode_before=DriveMode.HYBRID,
+        mode_after=DriveMode.HYBRID,
     )
     plant = PlantNode(CONTRACT, config=PlantConfig.from_overrides(hold.plant_settings()))
     tcu = TcuNode(CONTRACT, "pid")
