@@ -100,6 +100,16 @@ class ChildSet:
             return None
         return f"{dead.name} exited with status {dead.returncode()}: {dead.last_error_line()}"
 
+    def death_reason_within(self, timeout_s: float, poll_s: float = 0.05) -> str | None:
+        """:meth:`death_reason`, waiting up to ``timeout_s`` for a child to exit (a node
+        that aborted the run names the culprit on its way out)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            reason = self.death_reason()
+            if reason is not None or time.monotonic() >= deadline:
+                return reason
+            time.sleep(poll_s)
+
     def wait(self, timeout_s: float) -> bool:
         """Wait for every child to exit; ``False`` if some still run at the deadline."""
         deadline = time.monotonic() + timeout_s

@@ -521,8 +521,9 @@ def _run_processes(
                 children.stop()
                 return DriverOutcome(stats)
         except LockstepError as exc:
-            # a node that died says more than the lockstep time-out it caused
-            raise LockstepError(children.death_reason() or str(exc)) from None
+            # the node that died, or the master that aborted the run and said why on
+            # its way out, names the culprit better than the abort we saw
+            raise LockstepError(children.death_reason_within(3.0) or str(exc)) from None
         if not children.wait(timeout_s=10.0):
             raise RunError("a node did not exit after the end of the run")
         reason = children.death_reason()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -96,6 +97,39 @@ def _cmdline(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return ""
+
+
+@pytest.mark.udp
+def test_a_silent_tcu_is_named_not_the_master_that_aborted(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    """A stopped (SIGSTOP) TCU stays alive but sends nothing: the plant, the lockstep
+    master, aborts the run; the line names the TCU, whose SIM_ACK was missing."""
+    del udp_endpoint
+    bench = subprocess.Popen(
+        [*BENCH, "run", "--scenario", "bench-accel", "--strategy", "none",
+         "--out", str(tmp_path), "--no-plots"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    tcu = None
+    try:
+        deadline = time.monotonic() + 60
+        while tcu is None and time.monotonic() < deadline:
+            tcu = next((c for c in _children(bench.pid) if "tcu.cli" in _cmdline(c)), None)
+            time.sleep(0.05)
+        assert tcu is not None, "bench run started no tcu"
+        time.sleep(2.0)  # let the run get going
+        os.kill(tcu, signal.SIGSTOP)
+        _, err = bench.communicate(timeout=60)
+    finally:
+        if tcu is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(tcu, signal.SIGCONT)
+        if bench.poll() is None:
+            bench.kill()
+    assert bench.returncode == 1
+    (line,) = [ln for ln in err.splitlines() if ln.startswith("bench run: bench-accel")]
+    assert "from TCU" in line and "aborted the run" not in line, line
 
 
 @pytest.mark.udp
