@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import can
 
-from dbc.codec import Decoded
+from dbc.codec import Decoded, Reject
 from dbc.database import Contract
 from dbc.enums import (
     ClutchMode,
@@ -161,7 +161,13 @@ class PlantNode(CanNode):
         self._latest[frame.name] = frame.signals
         if frame.name == "LMC_CMD" and int(frame.signals["LmcMode"]) == LoadMotorMode.ROAD_LOAD:
             s = frame.signals
-            self.plant.set_load(s["VehicleMass"], s["RoadGrade"], s["ExtraLoadTorque"])
+            try:
+                self.plant.set_load(s["VehicleMass"], s["RoadGrade"], s["ExtraLoadTorque"])
+            except ValueError as exc:  # inside the DBC's range, outside the model's
+                # a bad command never crashes the node: dropped (the load is kept) and
+                # counted as the parser counts a signal out of range
+                self.parser.rejections[("LMC_CMD", Reject.OUT_OF_RANGE)] += 1
+                log.warning("plant: LMC_CMD dropped at %d ms: %s", now_ms, exc)
         elif (
             frame.name == "BENCH_CTRL"
             and int(frame.signals["BenchRunState"]) == RunState.END

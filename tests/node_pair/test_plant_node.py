@@ -127,3 +127,29 @@ def test_plant_ignores_a_tc1_spoofed_mg1_cmd_from_the_bench() -> None:
         "MG1_CMD", {"Mg1Mode": 1, "Mg1TorqueReq": 500.0, "Mg1SpeedReq": 0.0}
     )
     assert parser.parse(frame, 0) is None  # only the TCU may command the EM
+
+
+@pytest.mark.parametrize(
+    ("mass_kg", "grade_deg"), [(0.0, 0.0), (65535.0, 0.0), (25_000.0, 44.0)]
+)
+def test_a_load_command_the_model_refuses_is_dropped_and_counted(
+    mass_kg: float, grade_deg: float
+) -> None:
+    """Inside the DBC's ranges, outside the model's: the node keeps its load, lives on,
+    and counts the frame (it makes the run invalid)."""
+    from dbc.codec import Packer
+    from dbc.enums import LoadMotorMode
+
+    plant = PlantNode(CONTRACT)
+    bench = Packer(CONTRACT, "BENCH")
+
+    def load(mass: float, grade: float) -> can.Message:
+        return bench.pack("LMC_CMD", {"LmcMode": LoadMotorMode.ROAD_LOAD, "VehicleMass": mass,
+                                      "RoadGrade": grade, "ExtraLoadTorque": 0.0})
+
+    plant.receive(load(mass_kg, grade_deg), 0)
+    plant.step(1)
+    assert plant.bus_report().rejected == {"out_of_range": 1}
+    plant.receive(load(9_200.0, 5.0), 100)  # a good one is still taken
+    plant.step(101)
+    assert plant.bus_report().rejected == {"out_of_range": 1}
