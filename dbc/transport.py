@@ -39,6 +39,8 @@ DEFAULT_UDP_PORT = 43113
 ALLOW_LAN_ENV = "HEVAMT_UDP_ALLOW_LAN"
 DEFAULT_VIRTUAL_CHANNEL = "hev_amt"
 DEFAULT_SOCKETCAN_CHANNEL = "vcan0"
+#: the block private run groups are chosen from (:func:`private_udp_endpoint`)
+PRIVATE_UDP_BLOCK = "239.74.163.0/24"
 BITRATE = 1_000_000  # bit/s, the private powertrain bus of the contract
 
 VCAN_FIX = (
@@ -143,9 +145,12 @@ def _check_udp_route(group: str, port: int) -> None:
         probe.close()
     # on a multicast route over lo the kernel picks no source address (0.0.0.0)
     if not (local.is_loopback or local.is_unspecified) and os.environ.get(ALLOW_LAN_ENV) != "1":
+        # the advice fits the group in use: one of the private run groups changes every
+        # run, so the route to add is their whole block
+        target = PRIVATE_UDP_BLOCK if address in ipaddress.ip_network(PRIVATE_UDP_BLOCK) else group
         raise TransportError(
             f"multicast group {group} would leave this host (route via {local}): run inside "
-            f"scripts/isolated-net, or route it over loopback ('ip route add {group} dev lo'), "
+            f"scripts/isolated-net, or route it over loopback ('ip route add {target} dev lo'), "
             f"or set {ALLOW_LAN_ENV}=1 to share the bus with other hosts"
         )
 
@@ -233,4 +238,4 @@ def private_udp_endpoint(seed: int | None = None) -> tuple[str, int]:
     finally:
         probe.close()
     octet = 1 + ((seed if seed is not None else os.getpid()) % 254)
-    return f"239.74.163.{octet}", port
+    return str(ipaddress.ip_network(PRIVATE_UDP_BLOCK)[octet]), port
