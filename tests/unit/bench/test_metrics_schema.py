@@ -1,0 +1,148 @@
+"""metrics.json against its JSON Schema (docs/metrics.schema.json, docs/design.md section 8).
+
+A real in-process run of sim1 (three strategies, every phase of a shift) and
+sim3-param (the ``actuator`` object, a shift to neutral with null phases) is
+validated; mutated copies show the schema rejects a missing required field and a
+wrong type, so a change of the file's shape fails here.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import jsonschema
+import pytest
+
+from bench import cli
+
+SCHEMA_PATH = Path(__file__).resolve().parents[3] / "docs" / "metrics.schema.json"
+
+Metrics = dict[str, Any]
+
+
+@pytest.fixture(scope="module")
+def validator() -> jsonschema.Draft202012Validator:
+    schema = json.loads(SCHEMA_PATH.read_text())
+    jsonschema.Draft202012Validator.check_schema(schema)  # a valid 2020-12 schema itself
+    return jsonschema.Draft202012Validator(schema)
+
+
+@pytest.fixture(scope="module")
+def metrics(tmp_path_factory: pytest.TempPathFactory) -> Metrics:
+    out = tmp_path_factory.mktemp("schema-run")
+    status = cli.main(
+        [
+            "run",
+            "--scenario", "sim1",
+            "--scenario", "sim3-param",
+            "--strategy", "all",
+            "--transport", "inproc",
+            "--set", "seed=3",
+            "--out", str(out),
+            "--no-plots",
+        ]
+    )
+    assert status == 0
+    data: Metrics = json.loads((out / "metrics.json").read_text())
+    return data
+
+
+def _errors(validator: jsonschema.Draft202012Validator, data: Metrics) -> list[str]:
+    return [error.message for error in validator.iter_errors(data)]
+
+
+@pytest.mark.slow
+def test_a_real_run_is_valid(validator: jsonschema.Draft202012Validator, metrics: Metrics) -> None:
+    assert _errors(validator, metrics) == []
+    runs = metrics["runs"]
+    assert [(r["scenario"], r["strategy"]) for r in runs] == [
+        (scenario, strategy)
+        for scenario in ("sim1", "sim3-param")
+        for strategy in ("none", "pid", "imsr")
+    ]
+    # both shapes the schema allows were exercised: a full shift and the actuator object
+    assert set(runs[0]["shifts"][0]["max_jerk_by_phase"]) == {
+        "unload", "pickup", "sync", "engage", "recovery", "settle"
+    }
+    assert runs[0]["actuator"] is None and runs[0]["overrides"] == {"seed": 3}
+    assert set(runs[3]["actuator"]) == {"rmse_rad", "max_abs_error_rad", "overshoot_rad"}
+    assert runs[3]["shifts"][0]["to"] == 0 and runs[3]["shifts"][0]["t2_t3_ms"] is None
+    assert set(runs[0]["bus"]) == {"TCU", "PLANT", "BENCH"}
+    assert runs[2]["predictor_sha256"] is not None and runs[0]["predictor_sha256"] is None
+
+
+def _drop_run_field(data: Metrics) -> None:
+    del data["runs"][0]["valid"]
+
+
+def _drop_shift_field(data: Metrics) -> None:
+    del data["runs"][0]["shifts"][0]["max_jerk"]
+
+
+def _drop_actuator_field(data: Metrics) -> None:
+    del data["runs"][3]["actuator"]["rmse_rad"]
+
+
+def _drop_bus_counts(data: Metrics) -> None:
+    del data["runs"][0]["bus"]["TCU"]["rejected"]
+
+
+def _string_duration(data: Metrics) -> None:
+    data["runs"][0]["shifts"][0]["total_ms"] = "709"
+
+
+def _string_frames(data: Metrics) -> None:
+    data["runs"][0]["frames"] = "11502"
+
+
+def _string_override(data: Metrics) -> None:
+    data["runs"][0]["overrides"] = {"seed": "3"}
+
+
+def _null_valid(data: Metrics) -> None:
+    data["runs"][0]["valid"] = None
+
+
+def _unknown_strategy(data: Metrics) -> None:
+    data["runs"][0]["strategy"] = "mpc"
+
+
+def _unknown_node(data: Metrics) -> None:
+    data["runs"][0]["bus"]["ECU9"] = data["runs"][0]["bus"]["TCU"]
+
+
+def _extra_field(data: Metrics) -> None:
+    data["runs"][0]["shifts"][0]["jerk"] = 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "mutate",
+    [
+        _drop_run_field,
+        _drop_shift_field,
+        _drop_actuator_field,
+        _drop_bus_counts,
+        _string_duration,
+        _string_frames,
+        _string_override,
+        _null_valid,
+        _unknown_strategy,
+        _unknown_node,
+        _extra_field,
+    ],
+)
+def test_the_schema_rejects(
+    validator: jsonschema.Draft202012Validator,
+    metrics: Metrics,
+    mutate: Callable[[Metrics], None],
+) -> None:
+    bad = copy.deepcopy(metrics)
+    mutate(bad)
+    assert _errors(validator, bad), f"{mutate.__name__} was accepted"
+    with pytest.raises(jsonschema.ValidationError):
+        validator.validate(bad)
