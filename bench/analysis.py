@@ -1,4 +1,4 @@
-"""From a decoded run log to the metrics of DESIGN.md section 8."""
+"""From a decoded run log to the metrics of docs/design.md section 8."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``bench``: the bench controller's command line (DESIGN.md section 9)."""
+"""``bench``: the bench controller's command line (docs/design.md section 9)."""
 
 from __future__ import annotations
 

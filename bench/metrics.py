@@ -1,4 +1,4 @@
-"""Shift metrics from recorded bus data only (DESIGN.md section 8).
+"""Shift metrics from recorded bus data only (docs/design.md section 8).
 
 Every number here comes from frames on the bus: phase marks from TCU_STAT
 (sent at once on every phase change, so 1 ms resolution), vehicle
@@ -54,7 +54,7 @@ JERK_FILTER_HZ = 10.0  # Butterworth cut-off of the contract
 JERK_FILTER_ORDER = 2
 RAD_S_PER_RPM = math.pi / 30.0
 
-#: Settling time after t4 that belongs to the shift, ms (DESIGN.md section 8: a clunk
+#: Settling time after t4 that belongs to the shift, ms (docs/design.md section 8: a clunk
 #: right after the clutch locks is part of the shift). The clunk is the first swing of
 #: the driveline's shuffle mode once the dog teeth and the clutch carry the torque
 #: again; 300 ms holds its first half period in every gear (1.7 Hz in 1st: 294 ms;

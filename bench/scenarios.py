@@ -1,5 +1,5 @@
 
-"""Scenarios of DESIGN.md section 7 as small pure state machines.
+"""Scenarios of docs/design.md section 7 as small pure state machines.
 
 A scenario says how the plant starts (``plant-node --set`` settings) and, every
 50 ms bench tick, turns what the bench sees on the bus

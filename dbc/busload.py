@@ -6,7 +6,7 @@ time):
 * :func:`worst_case_load` -- every periodic message of the DBC sent at its
   ``GenMsgCycleTime`` with its worst-case frame length (maximum bit stuffing).
   By default the measurement and simulation traffic (``DAQ``, ``SIM_SYNC``,
-  ``SIM_ACK``) is left out: what remains is the control traffic DESIGN.md
+  ``SIM_ACK``) is left out: what remains is the control traffic docs/design.md
   section 3 keeps under 60 % of 1 Mbit/s. Spontaneous extra transmissions
   (``TCU_STAT`` at a phase change) are not counted; they are rare events, not
   a rate.
@@ -35,7 +35,7 @@ from cantools.database.can import Database
 from dbc import j1939
 
 #: Messages left out of the control load by default: the bench's measurement
-#: stream and the lockstep protocol (DESIGN.md section 3).
+#: stream and the lockstep protocol (docs/design.md section 3).
 NON_CONTROL_MESSAGES: tuple[str, ...] = ("DAQ", "SIM_SYNC", "SIM_ACK")
 
 #: Bits before the data field that are subject to bit stuffing, plus the

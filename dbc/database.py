@@ -138,7 +138,7 @@ class Contract:
 
     def period_ms(self, nodes: Iterable[str]) -> int:
         """Participation period of a process sending as ``nodes``: the greatest
-        common divisor of the cycle times of their vehicle messages (DESIGN.md 4).
+        common divisor of the cycle times of their vehicle messages (docs/design.md 4).
 
         :raises ContractError: if the nodes send no periodic vehicle message.
         """

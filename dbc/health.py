@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 #: Timeout = TIMEOUT_CYCLES x cycle time, ...
 TIMEOUT_CYCLES = 3
 #: ... but never less than cycle + TIMEOUT_FLOOR_MS: a Python realtime loop is
-#: late by up to ~1.4 ms at p99 on the machines this runs on (DESIGN.md 11), so
+#: late by up to ~1.4 ms at p99 on the machines this runs on (docs/design.md 11), so
 #: a 1 ms message must not time out on one late tick.
 TIMEOUT_FLOOR_MS = 5
 

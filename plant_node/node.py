@@ -11,7 +11,7 @@ Each tick ``k`` (ms): integrate from ``t_{k-1}`` to ``t_k`` with the latest
 valid commands (:class:`plant_node.plant.Plant`), then send what is due at
 ``k``. The mapping between CAN signals and physical commands is the pure
 function :func:`commands_from_bus`; a command message that times out falls
-back as a real ECU would (DESIGN.md section 10):
+back as a real ECU would (docs/design.md section 10):
 
 * TSC1 lost: no override, the engine follows its own driver demand (pedal);
 * MG1_CMD lost: inverter off (zero torque), MG1_STAT reports ``Fault``;

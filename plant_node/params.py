@@ -7,7 +7,7 @@ Multi-Speed AMT Gearbox", MDPI 2023; ``[T2]`` below) or to a written assumption
 that we changed are marked ``[T2*]`` and explained in :class:`ShiftActuatorParams`
 (and in ``docs/model.md``).
 
-The actuator consistency question (DESIGN.md section 5)
+The actuator consistency question (docs/design.md section 5)
 -------------------------------------------------------
 With Table 2 as printed (R_m = 0.33 ohm, L_m = 0.022 H, K_emf = 0.04 V s/rad,
 K_m = 0.02 Nm/A, J_m = 0.002 kg m^2, b_m = 0.0054 Nm s/rad, h = 5 mm) and a 24 V
@@ -75,7 +75,7 @@ class EngineParams:
     #: J_e [T2].
     inertia_kg_m2: float = 1.52
     #: Full-load (brake) torque curve up to rated speed, speeds in rpm [A]: a 13 l, 460 hp
-    #: class engine of a 40 t truck (DESIGN.md section 5: about 2300 Nm from 1000 to
+    #: class engine of a 40 t truck (docs/design.md section 5: about 2300 Nm from 1000 to
     #: 1400 rpm), 349 kW at 1800 rpm, 338 kW at the rated 1900 rpm.
     full_load_speed_rpm: tuple[float, ...] = (
         500.0, 600.0, 800.0, 1000.0, 1400.0, 1600.0, 1800.0, 1900.0,
@@ -96,7 +96,7 @@ class EngineParams:
     #: Idle speed held by the idle governor when running [A].
     idle_speed_rpm: float = 600.0
     #: Combustion starts when cranked above this speed with fuel enabled [A]
-    #: (starting through the clutch, DESIGN.md section 6).
+    #: (starting through the clutch, docs/design.md section 6).
     firing_speed_rpm: float = 400.0
     #: The engine stalls below this speed [A].
     stall_speed_rpm: float = 250.0
@@ -108,7 +108,7 @@ class EngineParams:
     torque_lag_up_s: float = 0.06
     torque_lag_down_s: float = 0.02
     #: Turbocharger: torque available without boost, as a fraction of full load, and the
-    #: boost lag [A]. DESIGN.md section 5: a heavy diesel builds full-load torque with a
+    #: boost lag [A]. docs/design.md section 5: a heavy diesel builds full-load torque with a
     #: lag of roughly 0.25-0.6 s.
     unboosted_torque_fraction: float = 0.5
     boost_lag_s: float = 0.4
@@ -174,7 +174,7 @@ class ElectricMachineParams:
     #: Torque falls linearly to zero between these speeds [A].
     max_speed_rpm: float = 3500.0
     cutoff_speed_rpm: float = 3700.0
-    #: Current-loop torque lag [A] (DESIGN.md section 5: a few ms).
+    #: Current-loop torque lag [A] (docs/design.md section 5: a few ms).
     torque_lag_s: float = 0.003
     #: Inverter speed controller (speed mode), PI [A]: crossover about
     #: Kp / (J_EM + J_AMT) = 96 rad/s in neutral, 68 deg phase margin with the lag.
@@ -190,7 +190,7 @@ class ElectricMachineParams:
 class GearboxParams:
     """8-speed clutch-less AMT (eq. 5) with its input-shaft drag."""
 
-    #: i_AMT of gears 1..8 [A]: DESIGN.md plan, geometric from 7.5 to 0.75.
+    #: i_AMT of gears 1..8 [A]: docs/design.md plan, geometric from 7.5 to 0.75.
     ratios: tuple[float, ...] = tuple(7.5 * 0.1 ** (k / 7.0) for k in range(8))
     #: J_AMT: input side of the gearbox (input shaft, countershaft, loose gears,
     #: referred to the input shaft) [T2].
@@ -316,7 +316,7 @@ class ShiftActuatorParams:
     nut_resistance_coefficient: float = 0.1
     #: m_s of eq. A19: sleeve, fork and shift rail [A] (heavy-truck parts, 1.5 + 0.5 + 1 kg).
     sleeve_mass_kg: float = 3.0
-    #: Supply of the H-bridge [A] (DESIGN.md section 5: 24 V truck network).
+    #: Supply of the H-bridge [A] (docs/design.md section 5: 24 V truck network).
     supply_voltage_v: float = 24.0
 
     @classmethod

@@ -88,7 +88,7 @@ def commands_at(t: float, m: PlantMeasurements) -> PlantCommands:
 
 
 def shift_metrics(rows: list[PlantMeasurements]) -> tuple[float, float]:
-    """Maximum jerk (m/s^3, DESIGN.md section 8) and friction work (J) of the shift."""
+    """Maximum jerk (m/s^3, docs/design.md section 8) and friction work (J) of the shift."""
     t = np.array([r.time_s for r in rows])
     accel = np.array([r.vehicle_acceleration_m_s2 for r in rows])
     b, a = butter(2, 10.0, fs=1.0 / TICK_S)

@@ -1,6 +1,6 @@
 """Small reusable control blocks, each with ``reset()`` and ``update()``.
 
-They hold their own state and take the time step in, never reading a clock (DESIGN.md
+They hold their own state and take the time step in, never reading a clock (docs/design.md
 section 2), so they behave the same on the bench's 1 ms tick and in a test.
 """
 

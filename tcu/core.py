@@ -15,7 +15,7 @@ status the node puts on the bus (:class:`TcuOutputs`). Per tick:
    phase, the safe-state commands in SAFE_STATE; the rail to select;
 6. status for TCU_STAT, ETC1 and ETC2.
 
-Safe state (DESIGN.md section 10): zero torque requests (engine override at 0 Nm, EM
+Safe state (docs/design.md section 10): zero torque requests (engine override at 0 Nm, EM
 0 Nm), clutch open, the sleeve returned to neutral by a slow position loop if it is
 between neutral and fully engaged and the actuator feedback is valid, else the bridge
 disabled (the detents hold it); never an engagement. It is left for IDLE once all

@@ -29,7 +29,7 @@ RAD_S_PER_RPM = math.pi / 30.0
 class GearboxNominal:
     """Ratios, final drive, wheel and input-shaft inertia."""
 
-    #: i_AMT of gears 1..8 [N]: geometric 7.5 to 0.75 (DESIGN.md section 5).
+    #: i_AMT of gears 1..8 [N]: geometric 7.5 to 0.75 (docs/design.md section 5).
     ratios: tuple[float, ...] = tuple(7.5 * 0.1 ** (k / 7.0) for k in range(8))
     #: i_fd [N] (Table 2).
     final_drive_ratio: float = 2.87
@@ -268,7 +268,7 @@ class SequencerParams:
     #: Engaged: the target gear meshed and |sleeve| at least this deep, mm (the teeth
     #: mesh at 3.5 mm; 7.0 mm is 7/8 of the 8 mm engaged position: full tooth overlap).
     engaged_depth_mm: float = 7.0
-    #: Recovered: |input torque - target| within this fraction of the target (DESIGN.md
+    #: Recovered: |input torque - target| within this fraction of the target (docs/design.md
     #: section 6: 5 %) or within the absolute floor, whichever is larger.
     recovery_torque_fraction: float = 0.05
     recovery_torque_floor_nm: float = 20.0

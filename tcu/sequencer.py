@@ -1,6 +1,6 @@
 """The five-phase shift sequencer (Table 1 of the paper) as a pure transition function.
 
-Phases and their exit conditions (DESIGN.md section 6; thresholds in
+Phases and their exit conditions (docs/design.md section 6; thresholds in
 :class:`tcu.params.SequencerParams`):
 
 ========================  =====================================================  =====
@@ -108,7 +108,7 @@ class Transition:
 
 @dataclass(frozen=True, slots=True)
 class ShiftMarks:
-    """Time marks of one shift, ms (DESIGN.md section 6); ``None`` if not reached."""
+    """Time marks of one shift, ms (docs/design.md section 6); ``None`` if not reached."""
 
     t0_ms: int | None = None
     t1_ms: int | None = None

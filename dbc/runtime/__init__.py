@@ -1,4 +1,4 @@
-"""Node runtime: one node code under three clocks (DESIGN.md section 4).
+"""Node runtime: one node code under three clocks (docs/design.md section 4).
 
 A node (:class:`Node`) is written once: it is handed every frame it hears
 (:meth:`Node.receive`, with the time in ms) and, on each of its ticks, returns

@@ -1,4 +1,4 @@
-"""The lockstep protocol's frames and timings (DESIGN.md section 4).
+"""The lockstep protocol's frames and timings (docs/design.md section 4).
 
 SIM_SYNC(k, state) is sent by the time master (:data:`MASTER_NODE`) after its
 frames of tick ``k``; SIM_ACK(k, node, kind) by each participant after its step
@@ -18,7 +18,7 @@ from dbc.database import Contract
 from dbc.enums import AckKind, SimState
 from dbc.j1939 import pgn, source_address
 
-LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (DESIGN.md 4)
+LOCKSTEP_TIMEOUT_S = 2.0  # s of wall time without the awaited SIM frame (docs/design.md 4)
 JOIN_TIMEOUT_S = 30.0  # s for every participant to join (process start-up included)
 JOIN_RESEND_S = 0.1  # s between a participant's Join announcements
 WATCHDOG_S = 0.2  # s: a waiting participant consults its watchdog at least this often

@@ -1,6 +1,6 @@
 """The per-phase strategy interface: :class:`PhaseController` and :class:`Strategy`.
 
-A strategy is one :class:`PhaseController` per shift phase (DESIGN.md section 2: "one
+A strategy is one :class:`PhaseController` per shift phase (docs/design.md section 2: "one
 strategy = one object per phase behind a small common interface"). The core calls
 ``reset(inputs)`` when a phase is entered and ``update(inputs)`` on every tick of it;
 every call gets the same :class:`~tcu.signals.PhaseInputs` (decoded feedback, the

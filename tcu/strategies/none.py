@@ -1,6 +1,6 @@
 """Strategy ``none``: no active control, a calibrated open-loop baseline.
 
-What a calibration engineer would ship without closed loops (DESIGN.md section 6),
+What a calibration engineer would ship without closed loops (docs/design.md section 6),
 each profile calibrated on the nominal bench (:mod:`tcu.params`) so that shifts
 complete, only slower and rougher than with feedback:
 

@@ -1,4 +1,4 @@
-"""Schedule nodes: the full DESIGN.md message schedule with synthetic content.
+"""Schedule nodes: the full docs/design.md message schedule with synthetic content.
 
 Three stand-in nodes (plant, TCU, bench) that send every message of their DBC
 identities at its cycle time, through the real packer (counters, CRCs) and

@@ -1,4 +1,4 @@
-"""The bus contract file dbc/hev_amt.dbc against the plan of DESIGN.md section 3.
+"""The bus contract file dbc/hev_amt.dbc against the plan of docs/design.md section 3.
 
 Every expected value here (IDs, cycle times, addresses, byte images) is written
 down independently of the DBC, from J1939-71 and the project conventions, so

@@ -2,7 +2,7 @@
 
 The command profile below is a plain time schedule (what the ``none`` strategy would
 calibrate), with the EM and engine speed requests following the measured output speed
-during synchronization. Jerk is computed the DESIGN.md way: zero-phase 2nd-order
+during synchronization. Jerk is computed the docs/design.md way: zero-phase 2nd-order
 Butterworth at 10 Hz on the 1 kHz vehicle acceleration, then the time derivative.
 """
 
@@ -118,7 +118,7 @@ def nominal(substep_s: float) -> tuple[list[PlantMeasurements], EnergyLedger, En
 
 
 def max_jerk(rows: list[PlantMeasurements], t0: float = T0, t1: float = END_S) -> float:
-    """Signed jerk of largest magnitude in [t0, t1], m/s^3 (DESIGN.md section 8)."""
+    """Signed jerk of largest magnitude in [t0, t1], m/s^3 (docs/design.md section 8)."""
     t = np.array([r.time_s for r in rows])
     accel = np.array([r.vehicle_acceleration_m_s2 for r in rows])
     b, a = butter(2, 10.0, fs=1.0 / TICK_S)

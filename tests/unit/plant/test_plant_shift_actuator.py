@@ -109,7 +109,7 @@ def _stop_to_stop_10_rad(p: ShiftActuatorParams, resistance_n: float, h: float =
 
 def test_table_2_as_printed_cannot_make_the_paper_pickup_times() -> None:
     printed = ShiftActuatorParams.table2_as_printed()  # time constants 67 ms and 0.8 s
-    assert 0.26 < _time_to_10_rad(printed, 300.0, h=1e-4) < 0.30  # DESIGN.md: about 290 ms
+    assert 0.26 < _time_to_10_rad(printed, 300.0, h=1e-4) < 0.30  # docs/design.md: about 290 ms
     assert _stop_to_stop_10_rad(printed, 300.0, h=1e-4) > 0.3  # paper's pickup: 58-115 ms
 
 
