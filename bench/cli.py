@@ -35,15 +35,25 @@ from tcu.strategies.registry import STRATEGY_NAMES
 
 #: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
 EXIT_INVALID = 3
+#: log formats python-can reads (can.LogReader)
+LOG_SUFFIXES = (".blf", ".asc", ".log", ".csv", ".trc", ".mf4", ".db")
 
 
 def _cmd_busload(args: argparse.Namespace) -> int:
     contract = database.load()
-    print(busload.format_table(busload.worst_case_load(contract.db)))
     if args.log is not None:
         if not args.log.exists():
             print(f"bench busload: no such log {args.log}", file=sys.stderr)
             return 2
+        if args.log.suffix.lower() not in LOG_SUFFIXES:
+            print(
+                f"bench busload: {args.log} is not a bus log (one of "
+                f"{', '.join(LOG_SUFFIXES)}; a run's are under its logs/)",
+                file=sys.stderr,
+            )
+            return 2
+    print(busload.format_table(busload.worst_case_load(contract.db)))
+    if args.log is not None:
         print()
         measured = busload.measured_load_from_log(args.log)
         print(busload.format_table(measured=measured, db=contract.db))
@@ -195,8 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenario",
         action="append",
         metavar="NAME",
-        help="scenario (repeatable): sim1, sim2-heavy, sim2-light, bench-accel, "
-        "bench-decel, bench (default: bench)",
+        help=f"scenario (repeatable): {', '.join([*scenarios.SCENARIOS, *scenarios.COMPOSITES])}"
+        " (default: bench)",
     )
     run.add_argument(
         "--strategy",
@@ -213,16 +223,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument(
         "--channel",
-        help="socketcan channel (default vcan0), or the udp multicast group with --attach",
+        help="the bus: the udp multicast group (default: a private group per bench run, "
+        "printed at start; with --attach python-can's 239.74.163.2) or the SocketCAN "
+        "channel (default vcan0)",
     )
-    run.add_argument("--port", type=int, help="udp_multicast port with --attach (default 43113)")
+    run.add_argument(
+        "--port",
+        type=int,
+        help="udp_multicast port (default: a free one per bench run; with --attach 43113)",
+    )
     run.add_argument(
         "--attach",
         action="store_true",
         help="spawn nothing: the TCU and the plant (or a real bench) already run "
         "on the bus; the bench takes part under --clock",
     )
-    run.add_argument("--clock", choices=["lockstep", "realtime"], default="lockstep")
+    run.add_argument(
+        "--clock",
+        choices=[c.value for c in Clock],
+        default=Clock.LOCKSTEP.value,
+        help="lockstep: the plant is the time master, deterministic (default); realtime: "
+        "every node on the wall clock (HIL), deadline misses counted",
+    )
     run.add_argument("--out", help="output folder (default runs/<timestamp>, and runs/latest)")
     run.add_argument(
         "--set",
