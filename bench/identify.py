@@ -195,9 +195,11 @@ def build_parser() -> argparse.ArgumentParser:
         description="Excitation experiment over the bus (the TCU in identification mode) "
         "-> subspace predictor file of imsr's torque MPC.",
     )
-    ap.add_argument("--out", type=Path, default=default_predictor_path(),
-                    help="predictor file to write (.npz, metadata also as .json; "
-                    "default: the shipped tcu/data/spc_predictor.npz)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="predictor file to write (.npz, metadata also as .json; default: "
+                    "spc_predictor.npz beside the experiment's logs; the shipped file "
+                    "changes only when named: --out tcu/data/spc_predictor.npz); with "
+                    "--check the file to compare with (default: the shipped one)")
     ap.add_argument("--logs", type=Path, default=None, metavar="DIR",
                     help="where the experiment's logs go (default runs/identify-<time>)")
     ap.add_argument("--from-logs", type=Path, default=None, metavar="DIR",
@@ -258,23 +260,26 @@ def main(argv: Sequence[str] | None = None) -> int:
         share = meta["share_in_regime"][name]  # type: ignore[index]
         sys.stdout.write(f"{name}: held-out fit {fit} % (slip, input torque), "
                          f"{share:.1%} of the samples in the regime\n")
+    log_dir = logs[OPERATING_POINTS[0]].parent
     if args.check:
+        reference = args.out if args.out is not None else default_predictor_path()
         # the fresh file is kept beside the experiment's logs, for a look at the difference
-        fresh = logs[OPERATING_POINTS[0]].parent / f"{Path(args.out).stem}.check.npz"
+        fresh = log_dir / f"{Path(reference).stem}.check.npz"
         save_predictors(fresh, preds, meta)
         try:
-            problems = compare(fresh, args.out)
+            problems = compare(fresh, reference)
         except (OSError, ValueError) as exc:
             sys.stderr.write(f"bench identify --check: {exc}\n")
             return 2
         if problems:
-            sys.stdout.write(f"--check: {args.out} is NOT reproduced: {'; '.join(problems)}\n")
+            sys.stdout.write(f"--check: {reference} is NOT reproduced: {'; '.join(problems)}\n")
             return 1
-        sys.stdout.write(f"--check: {args.out} reproduced (matrices within "
+        sys.stdout.write(f"--check: {reference} reproduced (matrices within "
                          f"{CHECK_TOLERANCE:g})\n")
         return 0
-    save_predictors(args.out, preds, meta)
-    sys.stdout.write(f"wrote {args.out}\n")
+    out = args.out if args.out is not None else log_dir / "spc_predictor.npz"
+    save_predictors(out, preds, meta)
+    sys.stdout.write(f"wrote {out} (use it: bench run --predictor {out})\n")
     return 0
 
 

@@ -115,6 +115,16 @@ def test_bench_identify_reproduces_the_shipped_predictor(tmp_path: Path) -> None
     assert main(["--logs", str(tmp_path), "--check"]) == 0
 
 
+def test_identify_without_out_leaves_the_shipped_file_alone(tmp_path: Path) -> None:
+    from tcu.predictor import default_predictor_path
+
+    shipped = default_predictor_path()
+    before = shipped.read_bytes()
+    assert main(["--duration", "0.6", "--seed", "5", "--logs", str(tmp_path)]) == 0
+    assert shipped.read_bytes() == before
+    assert (tmp_path / "spc_predictor.npz").exists()  # beside the experiment's logs
+
+
 def test_records_need_every_point(tmp_path: Path) -> None:
     cal = TorqueMpcCalibration()
     logs = run_experiments(tmp_path, "inproc", "lockstep", 0.6, 5, cal)
