@@ -9,8 +9,12 @@ In the manner of opendbc's ``CANPacker``/``CANParser``:
   silently wrapped).
 * :class:`Parser` decodes a received frame or rejects it, counting every
   rejection per message and reason (:class:`Reject`): unknown ID, wrong DLC,
-  bad checksum, repeated or skipped counter, the node's own echoed frame, a
-  sender not allowed to send that message, undecodable or out-of-range data.
+  bad checksum, repeated counter or one beyond the message's max delta, the
+  node's own echoed frame, a sender not allowed to send that message,
+  undecodable or out-of-range data. A counter step within the max delta is
+  accepted and its lost frames counted (:attr:`Parser.frames_lost`). Each
+  received stream (message and sender) keeps an E2E state (:mod:`dbc.e2e_state`):
+  too many errors make it INVALID, which its message's health sees as a time-out.
   It feeds a :class:`~dbc.health.MessageHealth` and exposes :meth:`Parser.valid`.
 
 Two implementations behind that one interface. The reference, here: the bit
@@ -57,6 +61,15 @@ from dbc.e2e import (
     data_id_bytes,
     j1939_tsc1_checksum,
     message_crc,
+)
+from dbc.e2e_state import (
+    CLEAN,
+    CounterCheck,
+    StreamConfig,
+    StreamState,
+    StreamStatus,
+    counter_check,
+    next_stream_status,
 )
 from dbc.errors import ContractError, EncodeError
 from dbc.health import MessageHealth
@@ -157,6 +170,9 @@ class Reject(enum.Enum):
     WRONG_DLC = "wrong_dlc"
     BAD_CHECKSUM = "bad_checksum"
     COUNTER_REPEATED = "counter_repeated"
+    #: the counter stepped beyond the message's max delta (E2EMaxDeltaCounter): a
+    #: stale or replayed frame, or more lost frames than the contract lets through;
+    #: a step within the max delta is accepted (Parser.frames_lost)
     COUNTER_SKIPPED = "counter_skipped"
     BAD_DATA = "bad_data"  # cannot be decoded
     OUT_OF_RANGE = "out_of_range"  # a signal outside its DBC range
@@ -435,7 +451,7 @@ def extended_frame(frame_id: int, data: bytearray) -> can.Message:
 
 
 class _RxMessage:
-    __slots__ = ("allowed", "decode", "e2e", "has_e2e", "length", "name", "ranges")
+    __slots__ = ("allowed", "decode", "e2e", "has_e2e", "length", "name", "ranges", "stream")
 
     def __init__(self, spec: MessageSpec, allowed: frozenset[int], fast: bool) -> None:
         self.name = spec.name
@@ -449,6 +465,7 @@ class _RxMessage:
         self.allowed = allowed
         self.e2e = _E2ELayout(spec, fast)
         self.has_e2e = spec.e2e is not E2EProfile.NONE
+        self.stream: StreamConfig = spec.e2e_stream
         # half a resolution step of tolerance: the decoded value of a clipped raw value
         self.ranges = tuple(
             (s.name, float(s.minimum) - abs(s.scale) / 2, float(s.maximum) + abs(s.scale) / 2)
@@ -515,6 +532,10 @@ class Parser:
             allowed = frozenset(contract.node_address[s] for s in senders)
             self._rx[name] = _RxMessage(spec, allowed, fast)
         self._last_counter: dict[tuple[str, int], int] = {}
+        #: E2E state of the streams that are not clean (dbc.e2e_state.CLEAN: no entry)
+        self._streams: dict[tuple[str, int], StreamStatus] = {}
+        #: message name -> its streams that are INVALID now
+        self._invalid: Counter[str] = Counter()
         self._routes: dict[int, _Route] = {}
         self.health = MessageHealth(
             {n: contract.message(n).cycle_ms for n in self._rx}, timeouts_ms
@@ -525,15 +546,81 @@ class Parser:
         self.accepted: Counter[str] = Counter()
         #: frames of known messages that this node does not consume.
         self.ignored = 0
+        #: message name -> frames lost on the way (counter steps 2..max delta: the
+        #: frame after the gap was accepted).
+        self.frames_lost: Counter[str] = Counter()
+        #: message name -> times one of its streams became INVALID (E2E state).
+        self.streams_invalid: Counter[str] = Counter()
+        #: message name -> frames that passed their checks while their stream was
+        #: INVALID (not acted on; they count towards its recovery).
+        self.untrusted: Counter[str] = Counter()
 
     @property
     def consumes(self) -> tuple[str, ...]:
         return tuple(self._rx)
 
     def reset(self) -> None:
-        """Forget counters and health (e.g. when a run restarts)."""
+        """Forget counters, stream states and health (e.g. when a run restarts)."""
         self._last_counter.clear()
+        self._streams.clear()
+        self._invalid.clear()
         self.health.reset()
+
+    def stream_status(self, name: str, source: int) -> StreamStatus:
+        """The E2E state of message ``name`` from source address ``source``."""
+        return self._streams.get((name, source), CLEAN)
+
+    def _stream_frame(self, rx: _RxMessage, key: tuple[str, int], frame_ok: bool) -> bool:
+        """Advance a stream's E2E state by one frame (:func:`next_stream_status`).
+
+        :returns: True if the stream is VALID afterwards.
+        """
+        before = self._streams.get(key, CLEAN)
+        config = rx.stream
+        after = next_stream_status(
+            before,
+            frame_ok=frame_ok,
+            invalid_after_errors=config.invalid_after_errors,
+            valid_after_frames=config.valid_after_frames,
+        )
+        if after is CLEAN:
+            self._streams.pop(key, None)
+        else:
+            self._streams[key] = after
+        name = rx.name
+        if before.state is not after.state:
+            if after.state is StreamState.INVALID:
+                self.streams_invalid[name] += 1
+                self._invalid[name] += 1
+            else:
+                self._invalid[name] -= 1
+            # the message is not alive while any of its streams is INVALID
+            self.health.set_invalid(name, self._invalid[name] > 0)
+        return after.state is StreamState.VALID
+
+    def _counter_step(
+        self, rx: _RxMessage, key: tuple[str, int], counter: int, previous: int
+    ) -> bool:
+        """A counter that is not the next one (the slow path): lost frames within the
+        max delta are counted and the frame accepted, a repeat or a larger step is
+        rejected; either way the stream's E2E state is advanced.
+
+        :returns: True to accept the frame.
+        """
+        check, lost = counter_check(previous, counter, rx.stream.max_delta)
+        name = rx.name
+        if check is CounterCheck.LOST:
+            self.frames_lost[name] += lost
+            if self._stream_frame(rx, key, True):
+                return True
+            self.untrusted[name] += 1
+            return False
+        self._reject(
+            name,
+            Reject.COUNTER_REPEATED if check is CounterCheck.REPEATED else Reject.COUNTER_SKIPPED,
+        )
+        self._stream_frame(rx, key, False)
+        return False
 
     def _reject(self, key: str, reason: Reject) -> None:
         self.rejections[(key, reason)] += 1
@@ -595,17 +682,19 @@ class Parser:
                 intact = e2e.intact(arbitration_id, data)
             if not intact:
                 self._reject(name, Reject.BAD_CHECKSUM)
+                self._stream_frame(rx, key, False)
                 return None
             counter = (data[e2e.counter_byte] >> e2e.counter_shift) & 0x0F
             last_counter = self._last_counter
             previous = last_counter.get(key)
-            last_counter[key] = counter
+            last_counter[key] = counter  # resynchronised on this one, whatever its step
             if previous is not None and (counter - previous) % COUNTER_MODULO != 1:
-                if counter == previous:  # e2e.counter_step 0
-                    self._reject(name, Reject.COUNTER_REPEATED)
-                else:  # frames were lost; resynchronised on this one
-                    self._reject(name, Reject.COUNTER_SKIPPED)
-                return None
+                if not self._counter_step(rx, key, counter, previous):
+                    return None
+            elif self._streams and key in self._streams:  # not clean: count it as good
+                if not self._stream_frame(rx, key, True):
+                    self.untrusted[name] += 1
+                    return None
         try:
             signals = rx.decode(data)
         except Exception:  # a decoder failing on garbage: counted, never raised

@@ -9,7 +9,9 @@ with the lookups every node needs:
 * receive lookup by PGN (and destination for PDU1 PGNs), so a frame is found
   whatever source address sent it, as J1939 receivers do;
 * node source addresses (node attribute ``NmStationAddress``);
-* cycle time (``GenMsgCycleTime``) and E2E profile (``E2EProfile``) per message.
+* cycle time (``GenMsgCycleTime``), E2E profile (``E2EProfile``) and E2E stream
+  state parameters (``E2EMaxDeltaCounter``, ``E2EInvalidAfterErrors``,
+  ``E2EValidAfterFrames``; :mod:`dbc.e2e_state`) per message.
 
 No frame ID, scale or period is written anywhere else in the project.
 """
@@ -27,6 +29,7 @@ import cantools
 from cantools.database.can import Database, Message
 
 from dbc import j1939
+from dbc.e2e_state import StreamConfig
 from dbc.errors import ContractError
 
 #: Path of the project's DBC file, shipped inside the package.
@@ -39,6 +42,19 @@ SIM_MESSAGES = frozenset({"SIM_SYNC", "SIM_ACK"})
 COUNTER_SIGNAL = "Counter"
 CHECKSUM_SIGNAL = "Checksum"  # J1939-71 TSC1 nibble checksum
 CRC_SIGNAL = "CRC"  # CRC-8 SAE J1850
+
+
+#: The E2E stream state attributes (dbc.e2e_state.StreamConfig's fields): DBC name,
+#: lowest and highest value allowed. Max delta 14 at most: with a 4-bit counter a
+#: delta of 15 is one frame behind (stale), 0 a repeat.
+E2E_STREAM_ATTRIBUTES = {
+    "max_delta": ("E2EMaxDeltaCounter", 1, 14),
+    "invalid_after_errors": ("E2EInvalidAfterErrors", 1, 255),
+    "valid_after_frames": ("E2EValidAfterFrames", 1, 255),
+}
+#: Used only for a DBC that does not define the attributes at all (the project's
+#: defines them with these defaults, and the reasons, in BA_DEF_DEF_; docs/design.md 3).
+E2E_STREAM_DEFAULT = StreamConfig(max_delta=3, invalid_after_errors=3, valid_after_frames=4)
 
 
 class E2EProfile(enum.Enum):
@@ -65,6 +81,8 @@ class MessageSpec:
     cycle_ms: int
     e2e: E2EProfile
     dlc: int
+    #: the E2E state parameters of its received streams (used with an E2E profile)
+    e2e_stream: StreamConfig = E2E_STREAM_DEFAULT
 
     @property
     def key(self) -> int:
@@ -104,8 +122,9 @@ class Contract:
         definitions = db.dbc.attribute_definitions if db.dbc is not None else {}
         if "E2EProfile" in definitions and definitions["E2EProfile"].default_value is not None:
             e2e_default = str(definitions["E2EProfile"].default_value)
+        stream_default = _stream_default(definitions)
         for message in db.messages:
-            spec = _message_spec(message, e2e_default)
+            spec = _message_spec(message, e2e_default, stream_default)
             self.messages[spec.name] = spec
             if spec.key in self._by_key:
                 raise ContractError(f"{spec.name} and {self._by_key[spec.key].name} share a PGN")
@@ -161,7 +180,46 @@ class Contract:
         raise ContractError(f"node {node} has no EngReferenceTorque attribute")
 
 
-def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
+def _attribute_int(where: str, name: str, value: object, low: int, high: int) -> int:
+    """An INT attribute's value, checked against the range the contract allows.
+
+    :raises ContractError: not a whole number, or outside ``low``..``high``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ContractError(f"{where}: {name} must be a whole number {low}..{high}, not {value!r}")
+    return value
+
+
+def _stream_default(definitions: Mapping[str, object]) -> StreamConfig:
+    """The E2E stream parameters of a message that sets none: the DBC's BA_DEF_DEF_
+    (or :data:`E2E_STREAM_DEFAULT` for an attribute the DBC does not define)."""
+    values: dict[str, int] = {}
+    for field, (name, low, high) in E2E_STREAM_ATTRIBUTES.items():
+        definition = definitions.get(name)
+        if definition is None:
+            values[field] = getattr(E2E_STREAM_DEFAULT, field)
+            continue
+        default = getattr(definition, "default_value", None)
+        values[field] = _attribute_int(f"BA_DEF_DEF_ {name}", name, default, low, high)
+    return StreamConfig(**values)
+
+
+def _stream_config(
+    message: Message, attrs: Mapping[str, object], default: StreamConfig
+) -> StreamConfig:
+    """The message's own E2E stream parameters where it sets them (BA_ ... BO_)."""
+    values: dict[str, int] = {}
+    for field, (name, low, high) in E2E_STREAM_ATTRIBUTES.items():
+        attribute = attrs.get(name)
+        if attribute is None:
+            values[field] = getattr(default, field)
+        else:
+            value = getattr(attribute, "value", None)
+            values[field] = _attribute_int(message.name, name, value, low, high)
+    return StreamConfig(**values)
+
+
+def _message_spec(message: Message, e2e_default: str, stream_default: StreamConfig) -> MessageSpec:
     if not message.is_extended_frame:
         raise ContractError(f"{message.name}: every frame of the contract is 29-bit J1939")
     frame_id = message.frame_id
@@ -199,6 +257,7 @@ def _message_spec(message: Message, e2e_default: str) -> MessageSpec:
         cycle_ms=int(message.cycle_time),
         e2e=e2e,
         dlc=message.length,
+        e2e_stream=_stream_config(message, attrs, stream_default),
     )
 
 

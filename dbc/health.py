@@ -1,7 +1,9 @@
 """Message health: per-message reception timeouts with injected time.
 
 A message is *alive* while its last accepted frame is younger than its timeout,
-a small multiple of its DBC cycle time. Time is the node's tick in
+a small multiple of its DBC cycle time, and none of its received streams is
+INVALID (:mod:`dbc.e2e_state`: the parser tells, :meth:`MessageHealth.set_invalid`;
+an invalid stream is treated like a time-out, counted apart). Time is the node's tick in
 milliseconds, passed in by the caller; nothing here reads a clock.
 """
 
@@ -43,6 +45,8 @@ class MessageHealth:
             self.timeout_ms.update(timeouts_ms)
         self._last: dict[str, int | None] = dict.fromkeys(self.timeout_ms)
         self._timed_out: set[str] = set()
+        #: messages with an INVALID E2E stream: not alive, whatever their last frame
+        self._invalid: set[str] = set()
         #: Number of alive -> timed-out transitions per message (seen by :meth:`check`).
         self.timeouts: Counter[str] = Counter()
 
@@ -52,6 +56,21 @@ class MessageHealth:
         for name in self._last:
             self._last[name] = None
         self._timed_out.clear()
+        self._invalid.clear()
+
+    def set_invalid(self, name: str, invalid: bool) -> None:
+        """Mark ``name`` as having an INVALID E2E stream (not alive), or not any more.
+
+        The time-out counter does not count it: the parser counts the stream's fall.
+        """
+        if invalid:
+            self._invalid.add(name)
+        else:
+            self._invalid.discard(name)
+
+    def invalid(self, name: str) -> bool:
+        """True while one of the streams of ``name`` is INVALID."""
+        return name in self._invalid
 
     def seen(self, name: str, now_ms: int) -> None:
         """Record an accepted frame of ``name`` at ``now_ms``."""
@@ -63,18 +82,26 @@ class MessageHealth:
         return self._last[name]
 
     def alive(self, name: str, now_ms: int) -> bool:
-        """True while the last frame of ``name`` is younger than its timeout."""
+        """True while the last frame of ``name`` is younger than its timeout and its
+        streams are valid."""
         last = self._last[name]
-        return last is not None and now_ms - last <= self.timeout_ms[name]
+        if last is None or now_ms - last > self.timeout_ms[name]:
+            return False
+        return not (self._invalid and name in self._invalid)
 
     def check(self, now_ms: int, names: Iterable[str] | None = None) -> tuple[str, ...]:
         """Watched messages (or ``names``) not alive at ``now_ms``.
 
         A message that was alive and is now missing counts one timeout; one never
-        seen is missing but not counted (nothing was lost yet).
+        seen is missing but not counted (nothing was lost yet), nor one missing
+        because a stream of it is INVALID (the parser counts those).
         """
         missing = []
+        invalid = self._invalid
         for name in self.timeout_ms if names is None else names:
+            if invalid and name in invalid:
+                missing.append(name)
+                continue
             last = self._last[name]
             if last is not None and now_ms - last <= self.timeout_ms[name]:
                 self._timed_out.discard(name)

@@ -61,12 +61,18 @@ class BusReport:
     :param safe_state_entries: times the node entered its safe state (the TCU).
     :param address_conflicts: frames under the node's own source address that it did
         not send; ``None`` where the node does not count them.
+    :param frames_lost: frames lost on the way, by message (counter steps within the
+        message's max delta: the next frame was accepted; counted, not invalidating).
+    :param streams_invalid: times a received stream of the message became INVALID
+        (E2E state, :mod:`dbc.e2e_state`: too many counter/checksum errors), by message.
     """
 
     rejected: Mapping[str, int] = field(default_factory=dict)
     timeouts: Mapping[str, int] = field(default_factory=dict)
     safe_state_entries: int = 0
     address_conflicts: int | None = None
+    frames_lost: Mapping[str, int] = field(default_factory=dict)
+    streams_invalid: Mapping[str, int] = field(default_factory=dict)
 
     @classmethod
     def from_json(cls, data: Mapping[str, object]) -> BusReport:
@@ -87,7 +93,14 @@ class BusReport:
         conflicts = data.get("address_conflicts")
         if not isinstance(entries, int) or not (conflicts is None or isinstance(conflicts, int)):
             raise ValueError("bus report: safe_state_entries/address_conflicts not counts")
-        return cls(counts("rejected"), counts("timeouts"), entries, conflicts)
+        return cls(
+            counts("rejected"),
+            counts("timeouts"),
+            entries,
+            conflicts,
+            counts("frames_lost"),
+            counts("streams_invalid"),
+        )
 
     def as_json(self) -> dict[str, object]:
         """Non-zero counts only; ``address_conflicts`` absent where not counted."""
@@ -95,6 +108,8 @@ class BusReport:
             "rejected": {k: n for k, n in sorted(self.rejected.items()) if n},
             "timeouts": {k: n for k, n in sorted(self.timeouts.items()) if n},
             "safe_state_entries": self.safe_state_entries,
+            "frames_lost": {k: n for k, n in sorted(self.frames_lost.items()) if n},
+            "streams_invalid": {k: n for k, n in sorted(self.streams_invalid.items()) if n},
         }
         if self.address_conflicts is not None:
             out["address_conflicts"] = self.address_conflicts
@@ -187,8 +202,9 @@ class CanNode(Node):
         """Act on an accepted frame."""
 
     def bus_report(self) -> BusReport:
-        """The parser's rejections by kind, its message time-outs and the frames under
-        the node's own addresses that it did not send (address conflicts)."""
+        """The parser's rejections by kind, its message time-outs, the frames under
+        the node's own addresses that it did not send (address conflicts), the frames
+        lost and the streams that went INVALID, by message."""
         rejected: dict[str, int] = {}
         conflicts = 0
         for (_, reason), n in self.parser.rejections.items():
@@ -200,6 +216,8 @@ class CanNode(Node):
             rejected=rejected,
             timeouts=dict(self.parser.health.timeouts),
             address_conflicts=conflicts,
+            frames_lost=dict(self.parser.frames_lost),
+            streams_invalid=dict(self.parser.streams_invalid),
         )
 
     def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:

@@ -179,19 +179,23 @@ def test_tsc1_bad_checksum() -> None:
     assert parser.rejections[("TSC1", Reject.BAD_CHECKSUM)] == 1
 
 
-def test_repeated_and_skipped_counter() -> None:
+def test_repeated_counter_rejected_lost_frames_accepted_and_jumps_rejected() -> None:
     parser = tcu_parser()
     packer = Packer(CONTRACT, "TCU")
-    f0, f1, f2, f3, f4 = (_frame(packer) for _ in range(5))
-    assert parser.parse(f0, 0) is not None
-    assert parser.parse(f0, 1) is None  # repeated
-    assert parser.parse(f1, 2) is not None
-    assert parser.parse(f3, 3) is None  # f2 lost: skipped, resynchronised on f3
-    assert parser.parse(f4, 4) is not None
+    frames = [_frame(packer) for _ in range(12)]
+    assert parser.parse(frames[0], 0) is not None
+    assert parser.parse(frames[0], 1) is None  # repeated
+    assert parser.parse(frames[1], 2) is not None
+    assert parser.parse(frames[3], 3) is not None  # frames[2] lost: step 2, accepted
+    assert parser.frames_lost["SAC_CMD"] == 1
+    assert parser.parse(frames[6], 4) is not None  # two lost: step 3 = max delta
+    assert parser.frames_lost["SAC_CMD"] == 3
+    assert parser.parse(frames[10], 5) is None  # step 4 > max delta: rejected, resynced
+    assert parser.parse(frames[11], 6) is not None
     assert parser.rejections[("SAC_CMD", Reject.COUNTER_REPEATED)] == 1
     assert parser.rejections[("SAC_CMD", Reject.COUNTER_SKIPPED)] == 1
-    assert parser.accepted["SAC_CMD"] == 3
-    del f2
+    assert parser.accepted["SAC_CMD"] == 5
+    assert not parser.streams_invalid  # two errors, fewer than the three that invalidate
 
 
 def test_out_of_range_raw_value_rejected() -> None:
