@@ -4,16 +4,25 @@ Sends BENCH_CTRL (run state, drive mode, pedal, driver torque demand), TC1
 (requested gear) and LMC_CMD (vehicle mass, grade, extra load) at their DBC
 cycle times, from the scenario's commands; reads ETC2, TCU_STAT, EMT_SENS2 and
 LMC_STAT to steer the scenario; records every frame heard and sent.
+
+An address conflict on a lockstep participant ends the run at once, as a scenario
+ends it (BENCH_CTRL End at the bench's next step): a frame under the bench's own
+address that it did not send, or a TCU_STAT whose TcuFltAddressConflict says the
+TCU heard one. Such a run is invalid (bench.verdict); what follows the conflict
+would only be two controllers fighting.
 """
 
 from __future__ import annotations
+
+import dataclasses
 
 import can
 
 from bench.recorder import Recorder
 from bench.scenarios import BenchCommand, Observation, Scenario
-from dbc.codec import Decoded
-from dbc.database import Contract
+from dbc.codec import Decoded, Reject
+from dbc.database import CRC_SIGNAL, Contract, E2EProfile
+from dbc.e2e import data_id_bytes, message_crc
 from dbc.enums import (
     DisengageRequest,
     InhibitRequest,
@@ -52,11 +61,53 @@ class BenchNode(CanNode):
         #: (processes start at different times on the wall clock)
         self.wait_for_nodes = wait_for_nodes
         self.origin_ms: int | None = None if wait_for_nodes else 0
+        #: the lockstep participant whose address conflict ended the run (``BENCH``,
+        #: ``TCU``), ``None`` while there is none
+        self.conflict: str | None = None
+        self._tcu_reports_conflict = False
+        stat = contract.message("TCU_STAT")
+        if stat.e2e is not E2EProfile.CRC8_SAE_J1850:  # what _conflict_in_dropped reads
+            raise ValueError("TCU_STAT must carry a CRC-8 (E2EProfile CRC8_SAE_J1850)")
+        self._tcu_stat = stat
+        self._tcu_stat_id = stat.frame_id(contract.node_address["TCU"])
+        self._tcu_stat_data_id = data_id_bytes(stat.pgn)
+        self._tcu_stat_crc_byte = stat.message.get_signal_by_name(CRC_SIGNAL).start // 8
 
     def receive(self, msg: can.Message, now_ms: int) -> None:
         if self.recorder is not None:
             self.recorder.record(msg, now_ms)
-        super().receive(msg, now_ms)
+        decoded = self.parser.parse(msg, now_ms)
+        if decoded is not None:
+            self.on_message(decoded, now_ms)
+        elif msg.arbitration_id == self._tcu_stat_id and not self._tcu_reports_conflict:
+            self._conflict_in_dropped(msg)
+
+    def _conflict_in_dropped(self, msg: can.Message) -> None:
+        """A TCU_STAT the parser dropped for its counter or stream state (two TCUs under
+        one address interleave their counters, so few of their frames pass) still says,
+        if its CRC is intact, that the TCU heard an address conflict. Read for that bit
+        only: ending the run is never the unsafe direction, and nothing else of the
+        frame is used."""
+        data = bytes(msg.data)
+        crc_byte = self._tcu_stat_crc_byte
+        if len(data) != self._tcu_stat.dlc or msg.is_error_frame or msg.is_remote_frame:
+            return
+        if message_crc(self._tcu_stat_data_id, data, crc_byte) != data[crc_byte]:
+            return
+        try:
+            signals = self._tcu_stat.message.decode(data, decode_choices=False)
+        except Exception:  # garbage is never acted on
+            return
+        if isinstance(signals, dict) and signals.get("TcuFltAddressConflict"):
+            self._tcu_reports_conflict = True
+
+    def _address_conflict(self) -> str | None:
+        """The lockstep participant with an address conflict: the bench (its parser saw
+        a frame under its address that it did not send) or the TCU (TCU_STAT said so)."""
+        for (_, reason), n in self.parser.rejections.items():
+            if reason is Reject.ADDRESS_CONFLICT and n:
+                return "BENCH"
+        return "TCU" if self._tcu_reports_conflict else None
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         s = frame.signals
@@ -66,6 +117,8 @@ class BenchNode(CanNode):
             self._obs["tcu_phase"] = s["TcuPhase"]
             self._obs["shift_number"] = s["TcuShiftNumber"]
             self._obs["fail_reason"] = s["TcuFailReason"]
+            if s["TcuFltAddressConflict"]:
+                self._tcu_reports_conflict = True
         elif frame.name == "EMT_SENS2":
             self._obs["input_speed_rpm"] = s["InputShaftSpeed"]
         elif frame.name == "LMC_STAT":
@@ -93,7 +146,11 @@ class BenchNode(CanNode):
         self.parser.health.check(tick)  # counts what the bench stopped hearing
         if self.origin_ms is None and all(k in self._obs for k in ("tcu_phase", "input_speed_rpm")):
             self.origin_ms = tick
-        if not self._end_sent and self.origin_ms is not None:
+        if self.conflict is None:
+            self.conflict = self._address_conflict()
+        if self.conflict is not None:  # ends the run at once, as a scenario does
+            self.command = dataclasses.replace(self.command, run_state=RunState.END)
+        elif not self._end_sent and self.origin_ms is not None:
             self.command = self.scenario.update(self.observation(tick - self.origin_ms))
         c = self.command
         out: list[can.Message] = []

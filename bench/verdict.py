@@ -19,7 +19,9 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+from dbc import database
 from dbc.runtime import BusReport
+from plant_node.node import IDENTITIES as PLANT_IDENTITIES
 
 #: rejection kinds (dbc.codec.Reject values) that mean a node dropped a frame it
 #: needed: the run's control loops ran on less than the bus carried
@@ -33,6 +35,16 @@ INVALIDATING_REJECTS = (
 )
 #: counted and reported, not invalidating (a shared bus carries other nodes' traffic)
 COUNTED_REJECTS = ("unknown_id", "foreign_source", "not_data_frame")
+#: the DBC nodes each reporting process sends as (its source addresses), where that is
+#: more than the node of its name: the plant emulator speaks for seven
+SENDS_AS: Mapping[str, Sequence[str]] = {"PLANT": PLANT_IDENTITIES}
+
+
+def source_addresses(node: str) -> str:
+    """The source addresses a reporting node sends under, as the DBC gives them
+    (``0x03``; the plant's seven); empty for a name the DBC does not know."""
+    addresses = database.load().node_address
+    return ", ".join(f"0x{addresses[n]:02X}" for n in SENDS_AS.get(node, (node,)) if n in addresses)
 
 
 @dataclass(frozen=True)
@@ -81,9 +93,11 @@ def invalid_reasons(facts: RunFacts) -> list[str]:
             detail = _counts(account.rejected, INVALIDATING_REJECTS)
             reasons.append(f"{node} dropped {dropped} frames it consumes ({detail})")
         if account.address_conflicts:
+            addresses = source_addresses(node)
+            plural = "es" if "," in addresses else ""
             reasons.append(
-                f"{node} saw {account.address_conflicts} frames under its own source "
-                "address that it did not send (address conflict)"
+                f"{node} ({addresses}) saw {account.address_conflicts} frames under its own "
+                f"source address{plural} that it did not send (address conflict: a second sender)"
             )
         if sum(account.timeouts.values()):
             reasons.append(f"{node} timeouts: {_counts(account.timeouts)}")

@@ -372,6 +372,7 @@ class FailReason(IntEnum):
     NOT_RUNNING = 10
     SAFE_STATE = 11
     E2E_ERROR = 12
+    ADDRESS_CONFLICT = 13
 
 
 # --------------------------------------------------------------------- bench (LMC_CMD, BENCH_CTRL)

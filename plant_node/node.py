@@ -20,6 +20,11 @@ back as a real ECU would (docs/design.md section 10):
 
 Each loss is counted per message (:attr:`PlantNode.command_losses`) and
 logged once when it starts.
+
+A frame under one of the plant's own source addresses that it did not send (an
+address conflict, J1939-81 without the address claim: counted in its
+:class:`~dbc.runtime.BusReport`) sets DAQ's PlantFltAddressConflict for
+:data:`FAULT_HOLD_MS` after the last one: the emulator's own channel to the bench.
 """
 
 from __future__ import annotations
@@ -59,6 +64,7 @@ IDENTITIES = ("PLANT", "ENG", "MG1", "CLU", "EMT", "LMC", "BMS")
 CONSUMES = ("TSC1", "MG1_CMD", "CLU_CMD", "SAC_CMD", "LMC_CMD", "BENCH_CTRL")
 TICK_S = 0.001
 _NO_CONTROLLER = 0xFF  # SPN 1483: no device controls the engine
+FAULT_HOLD_MS = 1000  # an address conflict is reported in DAQ this long after the last one
 RPM_PER_RAD_S = 30.0 / math.pi
 
 
@@ -155,6 +161,8 @@ class PlantNode(CanNode):
         self._commands = PlantCommands()
         self._end_requested = False
         self._controller_sa = contract.node_address["TCU"]
+        self._last_conflicts = 0
+        self._conflict_until = -1
 
     # ----------------------------------------------------------------- receive
     def on_message(self, frame: Decoded, now_ms: int) -> None:
@@ -207,8 +215,27 @@ class PlantNode(CanNode):
             self._commands = commands_from_bus(self.bus_inputs(tick), self.reference_torque_nm)
             self.plant.advance(self._commands, TICK_S)
         self._tick = tick
+        self._track_conflicts(tick)
         m = self.plant.measurements()
         return [self.pack(name, self._signals(name, m)) for name in self.schedule.due(tick)]
+
+    def _track_conflicts(self, now_ms: int) -> None:
+        """Hold the address-conflict flag :data:`FAULT_HOLD_MS` after the last conflict."""
+        rejections = self.parser.rejections
+        if not rejections:  # a clean bus: nothing to add up
+            return
+        conflicts = sum(
+            n for (_, reason), n in rejections.items() if reason is Reject.ADDRESS_CONFLICT
+        )
+        if conflicts > self._last_conflicts:
+            self._conflict_until = now_ms + FAULT_HOLD_MS
+        self._last_conflicts = conflicts
+
+    @property
+    def address_conflict(self) -> bool:
+        """A frame under the plant's addresses that it did not send was heard within
+        :data:`FAULT_HOLD_MS` (DAQ PlantFltAddressConflict)."""
+        return self._tick <= self._conflict_until
 
     @property
     def finished(self) -> bool:
@@ -310,12 +337,12 @@ class PlantNode(CanNode):
             "BatteryDischargePowerLimit": m.battery_discharge_limit_w / 1e3,
         }
 
-    @staticmethod
-    def _daq(m: PlantMeasurements) -> dict[str, float]:
+    def _daq(self, m: PlantMeasurements) -> dict[str, float]:
         return {
             "VehicleAccel": m.vehicle_acceleration_m_s2,
             "ClutchSlipSpeed": m.clutch_slip_speed_rpm,
             "ClutchTorque": m.clutch_torque_nm,
+            "PlantFltAddressConflict": int(self.address_conflict),
         }
 
 
@@ -327,7 +354,7 @@ _BUILDERS = {
     "EMT_SENS2": lambda node, m: PlantNode._emt_sens2(m),
     "LMC_STAT": lambda node, m: PlantNode._lmc_stat(m),
     "BMS_STAT": lambda node, m: PlantNode._bms_stat(m),
-    "DAQ": lambda node, m: PlantNode._daq(m),
+    "DAQ": PlantNode._daq,
 }
 
 __all__ = [

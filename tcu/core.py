@@ -18,8 +18,11 @@ status the node puts on the bus (:class:`TcuOutputs`). Per tick:
 Safe state (docs/design.md section 10): zero torque requests (engine override at 0 Nm, EM
 0 Nm), clutch open, the sleeve returned to neutral by a slow position loop if it is
 between neutral and fully engaged and the actuator feedback is valid, else the bridge
-disabled (the detents hold it); never an engagement. It is left for IDLE once all
-feedback has been valid for ``resume_after_ms`` with the sleeve settled; from neutral
+disabled (the detents hold it); never an engagement. A second controller (frames of
+the TCU's own messages under its address that it did not send) sends it there from
+IDLE too (``ADDRESS_CONFLICT``). It is left for IDLE once all feedback has been valid
+for ``resume_after_ms`` with the sleeve settled and no second controller is heard
+(the node holds that for its fault hold time after the last such frame); from neutral
 a requested gear is then admitted as a new shift. After ``max_consecutive_aborts``
 aborted shifts in a row the TCU admits no new shift until the requested gear changes.
 """
@@ -81,6 +84,8 @@ class FaultFlags:
     deadline_miss: bool = False
     #: The TCU is in its safe state.
     safe_state: bool = False
+    #: A frame under the TCU's address that it did not send was heard (node, held).
+    address_conflict: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -174,6 +179,8 @@ class TcuCore:
         self._transit_seen = False
         self._slip_window: deque[tuple[int, float]] = deque()
         self._abort_reason = FailReason.NONE
+        #: why the safe state was entered outside a shift (a second controller)
+        self._safe_reason = FailReason.NONE
         self._aborts_in_row = 0
         self._lockout_gear: int | None = None
         self._log.clear()
@@ -303,6 +310,7 @@ class TcuCore:
             dog_slip_max_rpm=slip_max,
             torque_target_nm=split.total_nm,
             engine_needed=split.engine_connected,
+            second_controller=inputs.second_controller,
         )
 
     def _start_shift(
@@ -352,6 +360,7 @@ class TcuCore:
                 if self._aborts_in_row >= MAX_CONSECUTIVE_ABORTS:
                     self._lockout_gear = ctx.target_gear
             self._context = None
+        self._safe_reason = transition.reason if new is Phase.SAFE_STATE else FailReason.NONE
         self.phase = new
         self._phase_start_ms = now_ms
         if new is Phase.IDLE:
@@ -439,6 +448,8 @@ class TcuCore:
         reason: FailReason
         if self._abort_reason is not FailReason.NONE:
             reason = self._abort_reason
+        elif self._safe_reason is not FailReason.NONE:
+            reason = self._safe_reason
         elif refused:
             reason = admission.reason
         else:
@@ -476,6 +487,7 @@ class TcuCore:
                 foreign_source=inputs.foreign_source,
                 deadline_miss=inputs.deadline_miss,
                 safe_state=self.phase is Phase.SAFE_STATE,
+                address_conflict=inputs.address_conflict,
             ),
             shift_in_process=shifting,
             driveline_engaged=current_gear != 0,

@@ -9,7 +9,11 @@ times, TCU_STAT also at once on every phase change.
 Each 1 ms tick: the latest accepted signals and the message health become
 :class:`TcuInputs` (:func:`inputs_from_bus`, pure), the core computes the
 commands, the builders below turn them into frames. A lost feedback group
-clears its validity flag; the core then goes to its safe state.
+clears its validity flag; the core then goes to its safe state. A frame under the
+TCU's own source address that it did not send (an address conflict, J1939-81 without
+the address claim) sets TcuFltAddressConflict for :data:`FAULT_HOLD_MS`; when it is one
+of the TCU's own messages (a second controller) the core holds its safe state until
+none has been heard for that long.
 """
 
 from __future__ import annotations
@@ -68,7 +72,7 @@ GROUPS = {
     "gearbox_valid": ("EMT_SENS2",),
     "bench_valid": ("TC1", "BENCH_CTRL"),
 }
-FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender) is reported this long
+FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender, conflict) is reported this long
 
 
 def _gear(value: float) -> int:
@@ -81,6 +85,8 @@ def inputs_from_bus(
     reference_torque_nm: float,
     e2e_error: bool = False,
     foreign_source: bool = False,
+    address_conflict: bool = False,
+    second_controller: bool = False,
 ) -> TcuInputs:
     """Decoded signals and message health -> :class:`TcuInputs` (pure).
 
@@ -127,6 +133,8 @@ def inputs_from_bus(
         run_state=RunState(int(sig("BENCH_CTRL", "BenchRunState"))),
         e2e_error=e2e_error,
         foreign_source=foreign_source,
+        address_conflict=address_conflict,
+        second_controller=second_controller,
         **valid,
     )
 
@@ -177,6 +185,13 @@ class TcuNode(CanNode):
         self._last_foreign = 0
         self._e2e_fault_until = -1
         self._foreign_fault_until = -1
+        self._last_conflicts = 0
+        self._last_command_conflicts = 0
+        self._conflict_fault_until = -1
+        self._second_controller_until = -1
+        #: the messages the TCU sends itself: the same under its address from someone
+        #: else is a second controller
+        self._own_messages = frozenset(self.schedule.names)
         self._last_phase_sent: int | None = None
         self.outputs = TcuOutputs()
         #: times the TCU went to its safe state (feedback lost, a phase timed out)
@@ -237,12 +252,39 @@ class TcuNode(CanNode):
         self._last_rejected, self._last_foreign = e2e, foreign
         return now_ms <= self._e2e_fault_until, now_ms <= self._foreign_fault_until
 
+    def _address_conflicts(self, now_ms: int) -> tuple[bool, bool]:
+        """Frames under the TCU's address that it did not send (J1939-81 address
+        conflict, no address claim): any (the fault bit) and those of its own messages
+        (a second controller), each held :data:`FAULT_HOLD_MS` after the last one."""
+        conflicts = commands = 0
+        own = self._own_messages
+        for (name, reason), n in self.parser.rejections.items():
+            if reason is Reject.ADDRESS_CONFLICT:
+                conflicts += n
+                if name in own:
+                    commands += n
+        if conflicts > self._last_conflicts:
+            self._conflict_fault_until = now_ms + FAULT_HOLD_MS
+        if commands > self._last_command_conflicts:
+            self._second_controller_until = now_ms + FAULT_HOLD_MS
+        self._last_conflicts, self._last_command_conflicts = conflicts, commands
+        return now_ms <= self._conflict_fault_until, now_ms <= self._second_controller_until
+
     def step(self, tick: int) -> list[can.Message]:
         health = self.parser.health
         alive = {name: health.alive(name, tick) for name in CONSUMES}
         health.check(tick)  # counts timeouts
         e2e, foreign = self._node_faults(tick)
-        inputs = inputs_from_bus(self._latest, alive, self.reference_torque_nm, e2e, foreign)
+        conflict, second_controller = self._address_conflicts(tick)
+        inputs = inputs_from_bus(
+            self._latest,
+            alive,
+            self.reference_torque_nm,
+            e2e,
+            foreign,
+            address_conflict=conflict,
+            second_controller=second_controller,
+        )
         if not self._requests_live():  # no request yet: the present gear, as J1939-71 allows
             present = inputs.gear_code if 1 <= inputs.gear_code <= 8 else 0
             inputs = dataclasses.replace(inputs, requested_gear=present, disengage_request=False)
@@ -342,5 +384,6 @@ class TcuNode(CanNode):
                 "TcuFltDeadlineMiss": int(f.deadline_miss),
                 "TcuFltSafeState": int(f.safe_state),
                 "TcuFailReason": int(o.fail_reason),
+                "TcuFltAddressConflict": int(f.address_conflict),
             }
         raise KeyError(f"the TCU does not send {name}")

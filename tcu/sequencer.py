@@ -18,14 +18,22 @@ TORQUE_RECOVERY (5)       |input torque - target| <= 5 % (floor) and, if the    
                           locked
 SAFE_STATE                in it and all feedback valid for ``resume_after_ms``,
                           the sleeve settled (in the neutral gate or fully
-                          engaged)
+                          engaged), and no second controller heard (the node
+                          holds that input for its fault hold time after the
+                          last conflicting frame)
 ========================  =====================================================  =====
 
 A shift to neutral (target 0, the disengage request) ends after PICKUP (t2) in IDLE; a
 shift from neutral passes UNLOAD and PICKUP at once when nothing is to be done.
 
+A second controller (``second_controller``: frames of the TCU's own messages under
+its own source address that it did not send, J1939-81's address conflict without the
+address claim) sends IDLE and every shift phase to SAFE_STATE, ``ADDRESS_CONFLICT``:
+two controllers commanding the engine, the EM, the clutch and the shift motor.
+
 Aborts, checked before the exit condition in every shift phase:
 
+* a second controller -> SAFE_STATE, ``ADDRESS_CONFLICT``;
 * feedback lost (any feedback group invalid) -> SAFE_STATE, ``FEEDBACK_LOST``;
 * time-out of UNLOAD, PICKUP or SPEED_SYNC -> SAFE_STATE, ``PHASE_TIMEOUT``;
 * time-out of ENGAGE -> SAFE_STATE, ``ENGAGE_FAILED``;
@@ -87,6 +95,9 @@ class SequencerInputs:
     #: drive mode after the shift uses the engine.
     torque_target_nm: float = 0.0
     engine_needed: bool = False
+    #: Another sender of the TCU's own messages (TSC1, MG1_CMD, ..., TCU_STAT) under its
+    #: source address was heard within the node's fault hold time: a second controller.
+    second_controller: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -253,19 +264,22 @@ def next_phase(phase: Phase, inputs: SequencerInputs, params: SequencerParams) -
     :param params: thresholds and time-outs.
     :returns: the new phase (possibly the same) and the abort reason, if any.
     """
-    if phase is Phase.IDLE:
-        if inputs.shift_admitted and inputs.feedback_valid:
-            return Transition(Phase.TORQUE_UNLOAD)
-        return Transition(Phase.IDLE)
     if phase is Phase.SAFE_STATE:
         if (
-            inputs.feedback_valid
+            not inputs.second_controller
+            and inputs.feedback_valid
             and inputs.feedback_valid_for_ms >= params.resume_after_ms
             and inputs.time_in_phase_ms >= params.resume_after_ms
             and sleeve_settled(inputs, params)
         ):
             return Transition(Phase.IDLE)
         return Transition(Phase.SAFE_STATE)
+    if inputs.second_controller:
+        return Transition(Phase.SAFE_STATE, FailReason.ADDRESS_CONFLICT)
+    if phase is Phase.IDLE:
+        if inputs.shift_admitted and inputs.feedback_valid:
+            return Transition(Phase.TORQUE_UNLOAD)
+        return Transition(Phase.IDLE)
 
     if not inputs.feedback_valid:
         return Transition(Phase.SAFE_STATE, FailReason.FEEDBACK_LOST)

@@ -87,6 +87,12 @@ class TcuInputs:
     e2e_error: bool = False
     foreign_source: bool = False
     deadline_miss: bool = False
+    #: A frame under the TCU's own source address that it did not send was heard within
+    #: the fault hold time (J1939-81 address conflict; reported in TCU_STAT).
+    address_conflict: bool = False
+    #: Such frames were the TCU's own messages (TSC1, MG1_CMD, ..., TCU_STAT): a second
+    #: controller on the bus. The core acts on it: its safe state (tcu.sequencer).
+    second_controller: bool = False
 
     @property
     def feedback_valid(self) -> bool:

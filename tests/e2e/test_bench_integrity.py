@@ -86,7 +86,8 @@ def test_a_spoofed_tc1_under_the_benchs_address_is_an_address_conflict_in_the_lo
     result = _run_beside(injector, udp_endpoint, tmp_path)
     assert result.returncode == 3, result.stderr
     invalid = [line for line in result.stderr.splitlines() if " invalid: " in line]
-    assert len(invalid) == 1 and "BENCH saw" in invalid[0] and "address conflict" in invalid[0]
+    assert len(invalid) == 1 and "BENCH (0xF9) saw" in invalid[0], invalid
+    assert "address conflict" in invalid[0]
     (run,) = json.loads((tmp_path / "metrics.json").read_text())["runs"]
     assert run["valid"] is False and run["bus"]["BENCH"]["address_conflicts"] > 0
     # the passive tap: the spoofed frames are in the log, as received frames

@@ -47,6 +47,7 @@ def test_a_recorded_shift_gives_its_marks_jerk_and_friction_work(tmp_path: Path)
                 "VehicleAccel": accel,
                 "ClutchSlipSpeed": 100.0 if slipping else 0.0,
                 "ClutchTorque": 200.0 if slipping else 0.0,
+                "PlantFltAddressConflict": 0,
             },
         )
         recorder.record(daq, tick - 1)  # heard before SIM_SYNC(tick): stamped tick
@@ -80,7 +81,8 @@ def test_corrupted_frames_in_a_log_are_counted_not_used(tmp_path: Path) -> None:
     recorder = Recorder(log_path, CONTRACT)
     plant = Packer(CONTRACT, "PLANT")
     for tick in range(100):
-        msg = plant.pack("DAQ", {"VehicleAccel": 1.0, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0})
+        msg = plant.pack("DAQ", {"VehicleAccel": 1.0, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0,
+                                 "PlantFltAddressConflict": 0})
         if tick == 50:
             msg = can.Message(arbitration_id=msg.arbitration_id, data=bytes(8))
         recorder.record(msg, tick)
@@ -99,7 +101,8 @@ def _record_tcu_stat(
     tcu, plant = Packer(CONTRACT, "TCU"), Packer(CONTRACT, "PLANT")
     stat = _tcu_stat(0)
     for tick in range(ticks):
-        daq = {"VehicleAccel": 0.0, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0}
+        daq = {"VehicleAccel": 0.0, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0,
+               "PlantFltAddressConflict": 0}
         recorder.record(plant.pack("DAQ", daq), tick - 1)
         if tick in frames or tick % 10 == 0:
             stat.update(frames.get(tick, {}))

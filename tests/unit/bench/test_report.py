@@ -73,7 +73,8 @@ def test_plots_of_a_completed_and_an_aborted_shift(tmp_path: Path) -> None:
     }
     for tick in range(4100):
         accel = 0.3 if 1340 < tick < 1500 else 0.0
-        daq = {"VehicleAccel": accel, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0}
+        daq = {"VehicleAccel": accel, "ClutchSlipSpeed": 0.0, "ClutchTorque": 0.0,
+               "PlantFltAddressConflict": 0}
         recorder.record(plant.pack("DAQ", daq), tick - 1)
         if tick in changes or tick % 10 == 0:
             stat.update(changes.get(tick, {}))

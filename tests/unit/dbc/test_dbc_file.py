@@ -342,14 +342,15 @@ ROUND_TRIPS: dict[str, tuple[dict[str, float], str]] = {
              "RequestedPercentClutchSlip": 0, "TransRequestedGear": 5, "Counter": 9,
              "CRC": 0x5C},
             "CC0082FFFFFF9F5C"),
-    # 3 | 2 << 4 | 1 << 6; 513 = 0x0201; 5 | 4 << 4; faults bits 0, 1, 2, 6; reason 8
+    # 3 | 2 << 4 | 1 << 6; 513 = 0x0201; 5 | 4 << 4; faults bits 0, 1, 2, 6; reason 8;
+    # address conflict 0 in bit 48, unused bits 49-51, counter 6
     "TCU_STAT": ({"TcuPhase": 3, "TcuStrategy": 2, "TcuDriveMode": 1, "TcuShiftNumber": 513,
                   "TcuTargetGear": 5, "TcuSourceGear": 4, "TcuFltFeedbackTimeout": 1,
                   "TcuFltBenchTimeout": 1, "TcuFltE2eError": 1, "TcuFltShiftAborted": 0,
                   "TcuFltAdmissionRefused": 0, "TcuFltForeignSource": 0,
                   "TcuFltDeadlineMiss": 1, "TcuFltSafeState": 0, "TcuFailReason": 8,
-                  "Counter": 6, "CRC": 0xEE},
-                 "6301024547086FEE"),
+                  "TcuFltAddressConflict": 0, "Counter": 6, "CRC": 0xEE},
+                 "6301024547086EEE"),
     # 25000 kg = 0x61A8; -5 deg -> -500 = 0xFE0C; -1000.5 Nm -> -10005 (18 bit) = 0x3D8EB
     # | mode 1 << 18 | 4 << 20
     "LMC_CMD": ({"VehicleMass": 25000, "RoadGrade": -5.0, "ExtraLoadTorque": -1000.5,
@@ -372,10 +373,11 @@ ROUND_TRIPS: dict[str, tuple[dict[str, float], str]] = {
                     "DriverTorqueDemand": -1500.5, "Counter": 11, "CRC": 0x42},
                    "F5C88D15BF42"),
     # -1.234 m/s^2 -> -1234 = 0xFB2E; -3000.5 rpm -> -24004 (17 bit) = 0x1A23C;
-    # 2000.3 Nm -> 20003 = 0x4E23 (17 bit); spare bits 50-51; counter 8
+    # 2000.3 Nm -> 20003 = 0x4E23 (17 bit); address conflict 0 in bit 50, spare bit 51;
+    # counter 8
     "DAQ": ({"VehicleAccel": -1.234, "ClutchSlipSpeed": -3000.5, "ClutchTorque": 2000.3,
-             "Counter": 8, "CRC": 0x6D},
-            "2EFB3CA2479C8C6D"),
+             "PlantFltAddressConflict": 0, "Counter": 8, "CRC": 0x6D},
+            "2EFB3CA2479C886D"),
     # 123456789 = 0x075BCD15; state 1 in bits 32-33, bits 34-39 unused
     "SIM_SYNC": ({"SimTick": 123456789, "SimState": 1}, "15CD5B07FD"),
     # 3000000 = 0x002DC6C0; node 0xF9; kind 1 in bits 40-41

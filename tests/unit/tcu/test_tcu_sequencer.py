@@ -157,6 +157,31 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
      {"gear_code": G.BUTTING, "sleeve_position_mm": 3.5}, Transition(Phase.SAFE_STATE)),
     ("safe, finger between rails: waits", Phase.SAFE_STATE,
      {"gear_code": G.IN_TRANSIT, "sleeve_position_mm": 0.0}, Transition(Phase.SAFE_STATE)),
+    # a second controller: frames of the TCU's own messages under its address that it did
+    # not send (J1939-81 address conflict, no address claim)
+    ("idle, a second controller", Phase.IDLE, {"second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("idle, admitted beside a second controller", Phase.IDLE,
+     {"shift_admitted": True, "second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("unload, a second controller", Phase.TORQUE_UNLOAD, {"second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("unload done, but a second controller", Phase.TORQUE_UNLOAD,
+     {**UNLOADED, "second_controller": True}, Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("pickup, a second controller", Phase.PICKUP, {**UNLOADED, "second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("sync, a second controller (feedback lost too)", Phase.SPEED_SYNC,
+     {**NEUTRAL, "second_controller": True, "feedback_valid": False},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("engage, a second controller", Phase.ENGAGE, {"second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("recovery, a second controller", Phase.TORQUE_RECOVERY,
+     {**ENGAGED, **RECOVERED, "second_controller": True},
+     Transition(Phase.SAFE_STATE, F.ADDRESS_CONFLICT)),
+    ("safe, resume conditions met but a second controller heard", Phase.SAFE_STATE,
+     {**NEUTRAL, **RESUMED, "second_controller": True}, Transition(Phase.SAFE_STATE)),
+    ("safe, fully engaged, a second controller heard", Phase.SAFE_STATE,
+     {**ENGAGED, **RESUMED, "second_controller": True}, Transition(Phase.SAFE_STATE)),
 ]
 
 
@@ -173,11 +198,12 @@ def test_every_phase_and_every_abort_reason_is_covered() -> None:
     phases = {case[1] for case in CASES}
     assert phases == set(Phase)
     reasons = {case[3].reason for case in CASES}
-    assert {F.FEEDBACK_LOST, F.PHASE_TIMEOUT, F.ENGAGE_FAILED} <= reasons
+    assert {F.FEEDBACK_LOST, F.PHASE_TIMEOUT, F.ENGAGE_FAILED, F.ADDRESS_CONFLICT} <= reasons
     for phase in (Phase.TORQUE_UNLOAD, Phase.PICKUP, Phase.SPEED_SYNC, Phase.ENGAGE,
                   Phase.TORQUE_RECOVERY):
         aborts = {case[3].reason for case in CASES if case[1] is phase and case[3].aborted}
-        assert F.FEEDBACK_LOST in aborts and len(aborts) == 2, phase  # loss and time-out
+        # loss, time-out and a second controller
+        assert {F.FEEDBACK_LOST, F.ADDRESS_CONFLICT} <= aborts and len(aborts) == 3, phase
 
 
 def test_a_shift_from_neutral_passes_unload_and_pickup_at_once() -> None:
