@@ -98,7 +98,11 @@ def test_a_spoofed_tc1_under_the_benchs_address_is_an_address_conflict_in_the_lo
     rx = [m for m in logged if m.is_rx and bytes(m.data) in spoofed]
     assert len(rx) >= run["bus"]["BENCH"]["address_conflicts"] // 2 > 0
     assert all(source_address(m.arbitration_id) == 0xF9 for m in rx)
-    assert any(not m.is_rx for m in logged)  # the bench's own TC1, marked Tx
+    # the bench's own frames, marked Tx: it ended the run at once (BENCH_CTRL End) on the
+    # conflict, so maybe before its first TC1
+    ctrl = CONTRACT.message("BENCH_CTRL").frame_id(CONTRACT.node_address["BENCH"])
+    assert any(not m.is_rx for m in can.LogReader(str(log)) if m.arbitration_id == ctrl)
+    assert run["sim_time_s"] < 1.0  # ended at once, not after the scenario
 
 
 @pytest.mark.udp
