@@ -30,7 +30,7 @@ from bench.tuning import eso, pid
 from dbc import busload, database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
-from dbc.runtime import StopFlag
+from dbc.runtime import StopFlag, parse_session, session_from_env
 from tcu.strategies.registry import STRATEGY_NAMES
 
 #: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
@@ -76,6 +76,11 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
     names = scenarios.expand(args.scenario or ["bench"])
     transport = Transport(args.transport)
     channel, port = choose_endpoint(transport, args.channel, args.port, args.attach)
+    contract = database.load()
+    if args.session is not None:
+        session: int | None = parse_session(args.session, contract)
+    else:
+        session = session_from_env(contract)
     return [
         RunSpec(
             scenario_name=name,
@@ -91,6 +96,7 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
             lockstep_timeout_s=args.lockstep_timeout,
             join_timeout_s=args.join_timeout,
             miss_budget=args.miss_budget,
+            session=session,
         )
         for name in names
         for strategy in _strategies(args.strategy)
@@ -236,7 +242,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--attach",
         action="store_true",
         help="spawn nothing: the TCU and the plant (or a real bench) already run "
-        "on the bus; the bench takes part under --clock",
+        "on the bus; the bench takes part under --clock (lockstep: give --session)",
+    )
+    run.add_argument(
+        "--session",
+        metavar="N",
+        help="lockstep session of the runs' SIM frames, 1..65535 (default $HEVAMT_SESSION, "
+        "else a random one per run, given to the nodes the bench starts); with --attach, "
+        "the one the nodes were started with (tcu/plant-node --session N or HEVAMT_SESSION)",
     )
     run.add_argument(
         "--clock",

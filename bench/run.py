@@ -38,11 +38,13 @@ from dbc.errors import BusLayerError, LockstepError
 from dbc.runtime import (
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
+    MASTER_NODE,
     BusReport,
     LockstepParticipant,
     RealtimeLoop,
     RuntimeStats,
     StopFlag,
+    new_session,
     run_inproc,
 )
 from dbc.transport import (
@@ -153,6 +155,9 @@ class RunSpec:
     :param lockstep_timeout_s: wall time a lockstep node may stay silent, s.
     :param join_timeout_s: wall time for every node to start and join, s.
     :param miss_budget: realtime deadline misses (all nodes) a valid run may have.
+    :param session: the lockstep session of the run's SIM frames (``None``: a new
+        random one per run, chosen when it starts; ``--attach`` needs the one the
+        nodes were started with, docs/design.md section 4).
     """
 
     scenario_name: str
@@ -168,9 +173,15 @@ class RunSpec:
     lockstep_timeout_s: float = LOCKSTEP_TIMEOUT_S
     join_timeout_s: float = JOIN_TIMEOUT_S
     miss_budget: int = 0
+    session: int | None = None
 
     def __post_init__(self) -> None:
         self.tcu.predictor_sha256()  # a bad file stops here, before anything starts
+        if self.attach and self.clock is Clock.LOCKSTEP and self.session is None:
+            raise RunError(
+                "--attach in lockstep needs the session the nodes were started with: "
+                "--session N or HEVAMT_SESSION (1..65535, the same for every node)"
+            )
         if self.transport is Transport.INPROC:
             if self.attach:
                 raise RunError("--attach needs a bus: --transport udp or socketcan")
@@ -305,6 +316,8 @@ def run_one(
     """
     spec = spec.with_endpoint()
     contract = database.load()
+    if spec.session is None:  # one per run: its SIM frames are refused by any other run
+        spec = dataclasses.replace(spec, session=new_session(contract))
     stop = stop if stop is not None else StopFlag()
     log_path = spec.log_path
     realtime = spec.clock is Clock.REALTIME
@@ -392,7 +405,9 @@ def _run_inproc(
     """Plant, TCU and bench in this process, in lockstep order."""
     plant = PlantNode(contract, config=PlantConfig.from_overrides(spec.scenario.plant_settings()))
     tcu = spec.tcu.node(contract)
-    all_stats = run_inproc(contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop)
+    all_stats = run_inproc(
+        contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop, session=_session(spec)
+    )
     return DriverOutcome(
         all_stats["PLANT"], bus={"TCU": tcu.bus_report(), "PLANT": plant.bus_report()}
     )
@@ -400,6 +415,29 @@ def _run_inproc(
 
 #: the DBC node each child process sends as, by its stats file
 _CHILD_NODES = {"tcu": "TCU", "plant-node": "PLANT"}
+
+
+def _session(spec: RunSpec) -> int:
+    """The run's session (:func:`run_one` chose it if the user did not)."""
+    if spec.session is None:
+        raise RunError("internal: a run without its session")
+    return spec.session
+
+
+def _abort_reason(exc: LockstepError, children: ChildSet) -> str:
+    """Why a lockstep run stopped, naming the culprit: the node the master's Abort
+    names (SimCulprit; how it died, if it is a child that did), else, as a fallback
+    (a master that died or aborted without naming anyone), the first child that exited
+    with its last line."""
+    culprit = exc.silent_nodes[0] if exc.silent_nodes else None
+    if culprit is not None and culprit != MASTER_NODE:
+        for child in children.children:
+            if _CHILD_NODES.get(child.name) == culprit and child.returncode() not in (None, 0):
+                return f"{child.name} exited with status {child.returncode()}: " + (
+                    child.last_error_line()
+                )
+        return str(exc)
+    return children.death_reason_within(3.0) or str(exc)
 
 
 def _reports_from_stats(stats_dir: Path) -> dict[str, BusReport]:
@@ -487,6 +525,8 @@ def _run_processes(
         f"{spec.lockstep_timeout_s:g}",
         "--join-timeout",
         f"{spec.join_timeout_s:g}",
+        "--session",
+        str(_session(spec)),
     ]
     stats_dir = spec.out_dir / "logs" / spec.label
     plant_settings = spec.scenario.plant_settings()
@@ -514,6 +554,7 @@ def _run_processes(
             stop=stop,
             on_tick=on_tick,
             watchdog=watchdog,
+            session=_session(spec),
         )
         try:
             stats = participant.run()
@@ -523,7 +564,7 @@ def _run_processes(
         except LockstepError as exc:
             # the node that died, or the master that aborted the run and said why on
             # its way out, names the culprit better than the abort we saw
-            raise LockstepError(children.death_reason_within(3.0) or str(exc)) from None
+            raise LockstepError(_abort_reason(exc, children)) from None
         if not children.wait(timeout_s=10.0):
             raise RunError("a node did not exit after the end of the run")
         reason = children.death_reason()
@@ -589,5 +630,6 @@ def _run_attached(
         timeout_s=spec.lockstep_timeout_s,
         stop=stop,
         on_tick=on_tick,
+        session=_session(spec),
     )
     return DriverOutcome(participant.run())

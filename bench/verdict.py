@@ -103,6 +103,14 @@ def invalid_reasons(facts: RunFacts) -> list[str]:
             reasons.append(f"{node} timeouts: {_counts(account.timeouts)}")
         if account.safe_state_entries:
             reasons.append(f"{node} entered its safe state {account.safe_state_entries} times")
+        # lockstep SIM frames of another session: a second run on the bus, or a forger
+        # (refused, never acted on; docs/design.md section 4)
+        foreign = account.sim_refused.get("foreign_session", 0)
+        if foreign:
+            reasons.append(
+                f"{node} refused {foreign} SIM frame{'s' if foreign != 1 else ''} of another "
+                "session (a second run on the bus, or forged)"
+            )
     for shift in facts.shifts:
         if not shift.get("completed"):
             why = shift.get("abort") or "not completed"

@@ -17,7 +17,8 @@ CLOCKS = tuple(c.value for c in Clock)
 
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--interface``, ``--channel``, ``--port``, ``--bitrate`` and ``--clock``."""
+    """``--interface``, ``--channel``, ``--port``, ``--bitrate``, ``--clock``, the
+    lockstep time-outs, ``--session`` and ``--stats-file``."""
     group = parser.add_argument_group("bus")
     group.add_argument(
         "--interface",
@@ -47,6 +48,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
         "--stats-file",
         metavar="PATH",
         help="write the runtime's figures (ticks, CPU, lateness, deadline misses) as JSON",
+    )
+    group.add_argument(
+        "--session",
+        metavar="N",
+        help="lockstep: the run's session value, 1..65535 (bench run gives its nodes one per "
+        "run; with bench run --attach use the one given there); default $HEVAMT_SESSION, else "
+        "none (0: takes part only with nodes started without one)",
     )
     group.add_argument(
         "--join-timeout",

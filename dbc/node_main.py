@@ -19,6 +19,7 @@ from dbc.cli_common import bus_options
 from dbc.database import Contract
 from dbc.errors import BusLayerError
 from dbc.runtime import (
+    SESSION_UNSET,
     LockstepMaster,
     LockstepParticipant,
     Node,
@@ -26,6 +27,8 @@ from dbc.runtime import (
     RuntimeStats,
     StopFlag,
     default_participants,
+    parse_session,
+    session_from_env,
 )
 from dbc.transport import open_bus, resolve
 
@@ -55,9 +58,23 @@ def stats_json(stats: RuntimeStats, node: Node | None = None) -> dict[str, objec
         "lateness_ms": stats.lateness_summary(),
         "gc_collections": stats.gc_collections,
         "gc_max_ms": round(stats.gc_max_s * 1e3, 3),
+        "sim_refused": dict(stats.sim_refused),
         "interrupted": stats.interrupted,
         "end_state": stats.end_state,
     }
+
+
+def node_session(contract: Contract, args: argparse.Namespace) -> int:
+    """The lockstep session of a node: ``--session``, else ``$HEVAMT_SESSION``, else
+    :data:`~dbc.runtime.SESSION_UNSET` (a node started by hand, outside a bench run).
+
+    :raises ValueError: one line naming the flag or variable and the allowed range.
+    """
+    text = getattr(args, "session", None)
+    if text is not None:
+        return parse_session(text, contract)
+    env = session_from_env(contract)
+    return env if env is not None else SESSION_UNSET
 
 
 def _report(prog: str, stats: RuntimeStats, node: Node, path: str | None) -> None:
@@ -88,6 +105,13 @@ def run_node(
     :returns: exit status and the driver's stats (``None`` if the bus never opened).
     """
     logging.basicConfig(level=logging.WARNING, format=f"{prog}: %(message)s")
+    session = SESSION_UNSET
+    if args.clock != "realtime":
+        try:
+            session = node_session(contract, args)
+        except ValueError as exc:
+            sys.stderr.write(f"{prog}: {exc}\n")
+            return EXIT_FAILED, None
     stop = StopFlag().install()
     stats: RuntimeStats | None = None
     try:
@@ -109,6 +133,7 @@ def run_node(
                     timeout_s=args.lockstep_timeout,
                     join_timeout_s=args.join_timeout,
                     stop=stop,
+                    session=session,
                 )
                 stats = lockstep.stats
                 lockstep.run(max_ticks=max_ticks)
@@ -122,6 +147,7 @@ def run_node(
                     timeout_s=args.lockstep_timeout,
                     join_timeout_s=args.join_timeout,
                     stop=stop,
+                    session=session,
                 )
                 stats = follower.stats
                 follower.run()

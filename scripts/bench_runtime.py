@@ -72,9 +72,13 @@ def _sim_ids() -> tuple[int, int]:
     contract = database.load()
     sync = contract.message("SIM_SYNC").message
     ack = contract.message("SIM_ACK").message
-    # the bare loop writes these two layouts by hand; check them against the DBC
-    assert sync.get_signal_by_name("SimTick").start == 0 and sync.length == 5
-    assert ack.get_signal_by_name("SimTick").start == 0 and ack.length == 6
+    # the bare loop writes these two layouts by hand (session 0, no culprit); check
+    # them against the DBC
+    assert sync.get_signal_by_name("SimTick").start == 0 and sync.length == 8
+    assert sync.get_signal_by_name("SimSession").start == 40
+    assert sync.get_signal_by_name("SimCulprit").start == 56
+    assert ack.get_signal_by_name("SimTick").start == 0 and ack.length == 8
+    assert ack.get_signal_by_name("SimSession").start == 48
     return sync.frame_id, ack.frame_id
 
 
@@ -114,7 +118,7 @@ def bare_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[
                 for name in schedule.due(tick):
                     bus.send(frames[name])
                 state = SimState.END if tick == ticks - 1 else SimState.RUN
-                data = tick.to_bytes(4, "little") + bytes([int(state)])
+                data = tick.to_bytes(4, "little") + bytes([int(state), 0, 0, 0xFF])
                 bus.send(can.Message(arbitration_id=sync_id, data=data, is_extended_id=True))
                 waiting = {n for n, p in periods.items() if tick % p == 0}
                 while waiting:
@@ -132,7 +136,7 @@ def bare_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[
             join = can.Message(
                 arbitration_id=ack_id,
                 is_extended_id=True,
-                data=bytes([0, 0, 0, 0, address, int(AckKind.JOIN)]),
+                data=bytes([0, 0, 0, 0, address, int(AckKind.JOIN), 0, 0]),
             )
             joined = False
             next_join = 0.0
@@ -158,7 +162,7 @@ def bare_role(role: str, ticks: int, group: str, port: int, clock: str) -> dict[
                         can.Message(
                             arbitration_id=ack_id,
                             is_extended_id=True,
-                            data=tick.to_bytes(4, "little") + bytes([address, 0]),
+                            data=tick.to_bytes(4, "little") + bytes([address, 0, 0, 0]),
                         )
                     )
                 if msg.data[4] == SimState.END:

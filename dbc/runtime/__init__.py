@@ -44,7 +44,8 @@ re-exported here):
 * :mod:`dbc.runtime.lockstep`: :class:`LockstepMaster`, :class:`LockstepParticipant`;
 * :mod:`dbc.runtime.sim_protocol`: the SIM_SYNC/SIM_ACK frames
   (:class:`~dbc.runtime.sim_protocol.SimFrames`), the lockstep timings
-  (:data:`LOCKSTEP_TIMEOUT_S`, ...) and :func:`default_participants`; the frames'
+  (:data:`LOCKSTEP_TIMEOUT_S`, ...), :func:`default_participants` and the run's
+  session value (:func:`new_session`, :func:`parse_session`, :func:`session_from_env`); the frames'
   :class:`~dbc.enums.SimState` and :class:`~dbc.enums.AckKind` are
   :mod:`dbc.enums`' (the DBC's value tables);
 * :mod:`dbc.runtime.realtime`: :class:`RealtimeLoop`;
@@ -63,24 +64,33 @@ from dbc.runtime.lockstep import LockstepMaster, LockstepParticipant
 from dbc.runtime.node import TICK_S, BusReport, CanNode, Node, Schedule
 from dbc.runtime.realtime import RealtimeLoop
 from dbc.runtime.sim_protocol import (
+    FOREIGN_SESSION,
     JOIN_RESEND_S,
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
     MASTER_NODE,
+    SESSION_ENV,
+    SESSION_UNSET,
     SYNC_RESEND_S,
     WATCHDOG_S,
     default_participants,
+    new_session,
+    parse_session,
+    session_from_env,
 )
 from dbc.runtime.stats import RuntimeStats
 from dbc.runtime.stop_flag import StopFlag
 
 __all__ = [
+    "FOREIGN_SESSION",
     "GC_OVERDUE_FACTOR",
     "GC_SLACK_S",
     "JOIN_RESEND_S",
     "JOIN_TIMEOUT_S",
     "LOCKSTEP_TIMEOUT_S",
     "MASTER_NODE",
+    "SESSION_ENV",
+    "SESSION_UNSET",
     "SYNC_RESEND_S",
     "TICK_S",
     "WATCHDOG_S",
@@ -96,5 +106,8 @@ __all__ = [
     "SimState",
     "StopFlag",
     "default_participants",
+    "new_session",
+    "parse_session",
     "run_inproc",
+    "session_from_env",
 ]

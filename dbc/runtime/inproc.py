@@ -10,7 +10,7 @@ import can
 from dbc.database import Contract
 from dbc.enums import AckKind, SimState
 from dbc.runtime.node import Node
-from dbc.runtime.sim_protocol import SimFrames
+from dbc.runtime.sim_protocol import SESSION_UNSET, SimFrames
 from dbc.runtime.stats import RuntimeStats
 from dbc.runtime.stop_flag import StopFlag
 
@@ -21,16 +21,20 @@ def run_inproc(
     participants: Sequence[tuple[Node, int]],
     max_ticks: int | None = None,
     stop: StopFlag | None = None,
+    session: int = SESSION_UNSET,
 ) -> dict[str, RuntimeStats]:
     """Run master and participants in this process, in lockstep order, no threads.
 
     :param participants: ``(node, period_ms)`` pairs, in the order they step.
     :param max_ticks: stop after this many ticks even if the master goes on.
+    :param session: the run's session value, in every SIM frame (the same frames as
+        a lockstep run's over a bus; no foreign frame can reach a node here).
     :returns: stats per node identity.
     """
-    master_sim = SimFrames(contract, master.identities[0])
+    master_sim = SimFrames(contract, master.identities[0], session)
     sims = [
-        (SimFrames(contract, node.identities[0]), node, period) for node, period in participants
+        (SimFrames(contract, node.identities[0], session), node, period)
+        for node, period in participants
     ]
     stats = {
         n.identities[0]: RuntimeStats(n.identities[0], "inproc")

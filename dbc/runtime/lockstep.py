@@ -4,7 +4,11 @@ The master (the plant) steps tick ``k``, sends SIM_SYNC(k) and waits for
 SIM_ACK(k) from every participant whose period divides ``k``; a participant
 steps on SIM_SYNC(k) having handled everything received before it. A missing
 frame within the lockstep timeout raises :class:`~dbc.errors.LockstepError`
-naming the silent node (the master tells the others to abort first). The frames
+naming the silent node (the master tells the others to abort first, naming it in
+the Abort). Every SIM frame carries the run's session: one of another session (a
+second run on the bus, a forger) is counted (``RuntimeStats.sim_refused`` and the
+node's :meth:`~dbc.runtime.node.Node.refuse_sim`) and never acted on: the master
+does not count such an ACK, a participant does not obey such a SYNC. The frames
 and timings are :mod:`dbc.runtime.sim_protocol`'s.
 """
 
@@ -30,16 +34,46 @@ from dbc.runtime.bus_io import (
 )
 from dbc.runtime.node import Node
 from dbc.runtime.sim_protocol import (
+    FOREIGN_SESSION,
     JOIN_RESEND_S,
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
     MASTER_NODE,
+    SESSION_UNSET,
     SYNC_RESEND_S,
     WATCHDOG_S,
     SimFrames,
 )
 from dbc.runtime.stats import RuntimeStats
 from dbc.runtime.stop_flag import StopFlag
+
+
+class _Refusals:
+    """SIM frames of another session: counted in the driver's stats and by the node,
+    and remembered per sender for the error that names a node."""
+
+    def __init__(self, stats: RuntimeStats, node: Node, session: int) -> None:
+        self.stats, self.node, self.session = stats, node, session
+        self.by_sender: dict[str, tuple[int, int]] = {}  # name -> (count, last session)
+
+    def refuse(self, sender: str, session: int) -> None:
+        refused = self.stats.sim_refused
+        refused[FOREIGN_SESSION] = refused.get(FOREIGN_SESSION, 0) + 1
+        count, _ = self.by_sender.get(sender, (0, 0))
+        self.by_sender[sender] = (count + 1, session)
+        self.node.refuse_sim(FOREIGN_SESSION)
+
+    def detail(self, names: tuple[str, ...], frame: str) -> str:
+        """`` (refused ...)`` for the named senders of refused frames, else empty."""
+        parts = [
+            f"{count} {frame} from {name} of session {session}"
+            for name in names
+            for count, session in [self.by_sender.get(name, (0, 0))]
+            if count
+        ]
+        if not parts:
+            return ""
+        return f" (refused {', '.join(parts)}, not this run's {self.session})"
 
 
 class LockstepMaster:
@@ -62,6 +96,7 @@ class LockstepMaster:
         join_timeout_s: float = JOIN_TIMEOUT_S,
         stop: StopFlag | None = None,
         on_tick: Callable[[int], None] | None = None,
+        session: int = SESSION_UNSET,
     ) -> None:
         self.bus = bus
         self.node = node
@@ -70,12 +105,13 @@ class LockstepMaster:
         self.join_timeout_s = join_timeout_s
         self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
-        self.sim = SimFrames(contract, node.identities[0])
+        self.sim = SimFrames(contract, node.identities[0], session)
         self.own = own_addresses(contract, node)
         #: own frames coming back are dropped; others under our address reach the node
         self.echo = EchoFilter(echoes_own_frames(bus))
         self._send_frame = sender(bus, self.echo)
         self.stats = RuntimeStats(node.identities[0], "lockstep")
+        self._refusals = _Refusals(self.stats, node, session)
         self._due: tuple[frozenset[str], ...] | None = None  # set by run()
 
     def _handle(self, msg: can.Message, now_ms: int) -> tuple[str, int, AckKind] | None:
@@ -85,9 +121,20 @@ class LockstepMaster:
         self.node.receive(msg, now_ms)
         if self.sim.is_ack(msg):
             try:
-                return self.sim.read_ack(msg)
+                name, tick, kind, session = self.sim.read_ack(msg)
             except ValueError:  # an unknown SimAckKind: not an acknowledgement
                 return None
+            if session != self.sim.session:  # another run's, or forged: not counted
+                self._refusals.refuse(name, session)
+                return None
+            return name, tick, kind
+        if self.sim.is_sync(msg):  # not ours: a second run's master, or a forger
+            try:
+                synced_session = self.sim.read_sync(msg)[2]
+            except ValueError:
+                return None
+            if synced_session != self.sim.session:
+                self._refusals.refuse(MASTER_NODE, synced_session)
         return None
 
     def _join(self) -> None:
@@ -100,7 +147,8 @@ class LockstepMaster:
             if remaining <= 0:
                 names = tuple(sorted(waiting))
                 raise LockstepError(
-                    f"lockstep: {', '.join(names)} did not join within {self.join_timeout_s:g} s",
+                    f"lockstep: {', '.join(names)} did not join within {self.join_timeout_s:g} s"
+                    + self._refusals.detail(names, "SIM_ACKs"),
                     names,
                 )
             msg = recv_counting_errors(self.bus, min(remaining, 0.2), self.stats)
@@ -147,9 +195,9 @@ class LockstepMaster:
                     # of it is out: END tells them the run is over
                     self._send(self.sim.sync(tick, SimState.END))
                     break
-        except LockstepError:
+        except LockstepError as exc:
             self.stats.end_state = "error"
-            self._abort(tick)
+            self._abort(tick, exc.silent_nodes[0] if exc.silent_nodes else None)
             raise
         except BaseException:
             self.stats.end_state = "error"
@@ -160,9 +208,10 @@ class LockstepMaster:
             self.stats.cpu_s = time.process_time() - cpu0
         return self.stats
 
-    def _abort(self, tick: int) -> None:
+    def _abort(self, tick: int, culprit: str | None = None) -> None:
+        """SIM_SYNC Abort, naming the node whose SIM_ACK was missing (if any)."""
         try:
-            self._send_frame(self.sim.sync(tick, SimState.ABORT))
+            self._send_frame(self.sim.sync(tick, SimState.ABORT, culprit))
         except can.CanError:
             pass
 
@@ -175,7 +224,8 @@ class LockstepMaster:
         stats, stop, sim, bus, monotonic = self.stats, self.stop, self.sim, self.bus, time.monotonic
         recv, receive, read_ack, own = bus.recv, self.node.receive, sim.read_ack, self.own
         is_echo = self.echo.is_echo
-        ack_pgn, ack_length = sim.ack_pgn, sim.ack_length
+        ack_pgn, ack_length, session = sim.ack_pgn, sim.ack_length, sim.session
+        sync_pgn, sync_length, read_sync = sim.sync_pgn, sim.sync_length, sim.read_sync
         source_of, pgn_of = source_address, pgn
         start = monotonic()
         deadline = start + self.timeout_s
@@ -189,7 +239,8 @@ class LockstepMaster:
                 names = tuple(sorted(waiting))
                 raise LockstepError(
                     f"lockstep: no SIM_ACK({tick}) from {', '.join(names)} within "
-                    f"{self.timeout_s:g} s: node silent or dead",
+                    f"{self.timeout_s:g} s: node silent or dead"
+                    + self._refusals.detail(names, "SIM_ACKs"),
                     names,
                 )
             if now >= resend_at:
@@ -211,10 +262,26 @@ class LockstepMaster:
                 continue
             stats.frames_received += 1
             receive(msg, tick)
-            if msg.dlc == ack_length and pgn_of(arbitration_id) == ack_pgn:  # sim.is_ack
+            dlc = msg.dlc
+            if dlc != ack_length and dlc != sync_length:
+                continue
+            frame_pgn = pgn_of(arbitration_id)
+            if frame_pgn == sync_pgn and dlc == sync_length:
+                # a SIM_SYNC not ours: a second run's master, or a forger
                 try:
-                    name, acked, kind = read_ack(msg)
+                    synced_session = read_sync(msg)[2]
+                except ValueError:
+                    continue
+                if synced_session != session:
+                    self._refusals.refuse(MASTER_NODE, synced_session)
+                continue
+            if frame_pgn == ack_pgn and dlc == ack_length:  # sim.is_ack
+                try:
+                    name, acked, kind, acked_session = read_ack(msg)
                 except ValueError:  # an unknown SimAckKind: not an acknowledgement
+                    continue
+                if acked_session != session:  # another run's, or forged: not counted
+                    self._refusals.refuse(name, acked_session)
                     continue
                 if kind is AckKind.TICK_DONE and acked == tick:
                     waiting.discard(name)
@@ -247,6 +314,7 @@ class LockstepParticipant:
         stop: StopFlag | None = None,
         on_tick: Callable[[int], None] | None = None,
         watchdog: Callable[[], str | None] | None = None,
+        session: int = SESSION_UNSET,
     ) -> None:
         self.bus = bus
         self.node = node
@@ -257,12 +325,13 @@ class LockstepParticipant:
         self.join_timeout_s = join_timeout_s
         self.stop = stop if stop is not None else StopFlag()
         self.on_tick = on_tick
-        self.sim = SimFrames(contract, node.identities[0])
+        self.sim = SimFrames(contract, node.identities[0], session)
         self.own = own_addresses(contract, node)
         self.echo = EchoFilter(echoes_own_frames(bus))
         self._send_frame = sender(bus, self.echo)
         self.master_name = MASTER_NODE
         self.stats = RuntimeStats(node.identities[0], "lockstep")
+        self._refusals = _Refusals(self.stats, node, session)
         #: the other participants' addresses: their frames of tick k end with their
         #: SIM_ACK(k), and are handed over only once this node has stepped k (so a lost
         #: and repeated SIM_SYNC(k) cannot let them in before our step k)
@@ -286,11 +355,17 @@ class LockstepParticipant:
         sim = self.sim
         if msg.dlc != sim.ack_length or pgn(arbitration_id) != sim.ack_pgn:
             return  # not its SIM_ACK (sim.is_ack)
-        del holding[source]
         try:
-            _, tick, kind = self.sim.read_ack(msg)
+            name, tick, kind, session = self.sim.read_ack(msg)
         except ValueError:
-            tick, kind = self._last_tick, AckKind.TICK_DONE
+            tick, kind, session = self._last_tick, AckKind.TICK_DONE, self.sim.session
+        else:
+            if session != self.sim.session:  # not the peer's ACK: its batch goes on
+                batch.pop()
+                self._refusals.refuse(name, session)
+                self.node.receive(msg, self._last_tick)
+                return
+        del holding[source]
         if kind is AckKind.TICK_DONE and tick > self._last_tick:
             self._pending.append((tick, batch))
             return
@@ -333,8 +408,9 @@ class LockstepParticipant:
         recv, send, receive, monotonic = bus.recv, self._send_frame, node.receive, time.monotonic
         is_echo = self.echo.is_echo
         own, peers, period, timeout_s = self.own, self._peers, self.period_ms, self.timeout_s
-        sync_pgn, sync_length = sim.sync_pgn, sim.sync_length
+        sync_pgn, sync_length, session = sim.sync_pgn, sim.sync_length, sim.session
         source_of, pgn_of = source_address, pgn
+        master = self.master_name
         try:
             while True:
                 now = monotonic()
@@ -346,16 +422,18 @@ class LockstepParticipant:
                     timeout = silent_since + timeout_s - now
                     if timeout <= 0.0:
                         raise LockstepError(
-                            f"lockstep: no SIM_SYNC from {self.master_name} for "
-                            f"{timeout_s:g} s after tick {last_tick}: master silent or dead",
-                            (self.master_name,),
+                            f"lockstep: no SIM_SYNC from {master} for "
+                            f"{timeout_s:g} s after tick {last_tick}: master silent or dead"
+                            + self._refusals.detail((master,), "SIM_SYNCs"),
+                            (master,),
                         )
                 else:
                     if now >= join_deadline:
                         raise LockstepError(
-                            f"lockstep: no SIM_SYNC from {self.master_name} within "
-                            f"{self.join_timeout_s:g} s of joining",
-                            (self.master_name,),
+                            f"lockstep: no SIM_SYNC from {master} within "
+                            f"{self.join_timeout_s:g} s of joining"
+                            + self._refusals.detail((master,), "SIM_SYNCs"),
+                            (master,),
                         )
                     if now >= next_join:
                         send(sim.ack(0, AckKind.JOIN))
@@ -382,8 +460,12 @@ class LockstepParticipant:
                         receive(msg, last_tick)
                     continue
                 try:
-                    tick, state = sim.read_sync(msg)
+                    tick, state, synced_session = sim.read_sync(msg)
                 except ValueError:  # an unknown SimState: not a sync frame
+                    continue
+                if synced_session != session:  # another run's, or forged: never obeyed
+                    receive(msg, last_tick)  # heard (the bench records it), not acted on
+                    self._refusals.refuse(master, synced_session)
                     continue
                 if not joined:
                     stats.join_s = time.perf_counter() - wall0
@@ -394,9 +476,15 @@ class LockstepParticipant:
                 if state is not SimState.RUN:
                     if state is SimState.ABORT:
                         stats.end_state = "aborted"
+                        culprit = sim.culprit(msg)
+                        if culprit is not None and culprit != master:
+                            raise LockstepError(
+                                f"lockstep: no SIM_ACK from {culprit} in time: {master} "
+                                f"ended the run at tick {tick}",
+                                (culprit,),
+                            )
                         raise LockstepError(
-                            f"lockstep: {self.master_name} aborted the run at tick {tick}",
-                            (self.master_name,),
+                            f"lockstep: {master} aborted the run at tick {tick}", (master,)
                         )
                     return stats  # END
                 if tick == last_tick:  # a repeated SIM_SYNC: our ACK was lost, or its SYNC

@@ -65,6 +65,8 @@ class BusReport:
         message's max delta: the next frame was accepted; counted, not invalidating).
     :param streams_invalid: times a received stream of the message became INVALID
         (E2E state, :mod:`dbc.e2e_state`: too many counter/checksum errors), by message.
+    :param sim_refused: lockstep SIM frames the node's driver refused, by kind
+        (``foreign_session``: of another run's session, or forged).
     """
 
     rejected: Mapping[str, int] = field(default_factory=dict)
@@ -73,6 +75,7 @@ class BusReport:
     address_conflicts: int | None = None
     frames_lost: Mapping[str, int] = field(default_factory=dict)
     streams_invalid: Mapping[str, int] = field(default_factory=dict)
+    sim_refused: Mapping[str, int] = field(default_factory=dict)
 
     @classmethod
     def from_json(cls, data: Mapping[str, object]) -> BusReport:
@@ -100,6 +103,7 @@ class BusReport:
             conflicts,
             counts("frames_lost"),
             counts("streams_invalid"),
+            counts("sim_refused"),
         )
 
     def as_json(self) -> dict[str, object]:
@@ -110,6 +114,7 @@ class BusReport:
             "safe_state_entries": self.safe_state_entries,
             "frames_lost": {k: n for k, n in sorted(self.frames_lost.items()) if n},
             "streams_invalid": {k: n for k, n in sorted(self.streams_invalid.items()) if n},
+            "sim_refused": {k: n for k, n in sorted(self.sim_refused.items()) if n},
         }
         if self.address_conflicts is not None:
             out["address_conflicts"] = self.address_conflicts
@@ -144,6 +149,10 @@ class Node(ABC):
     def bus_report(self) -> BusReport | None:
         """The node's account of the bus so far; ``None`` if it keeps none."""
         return None
+
+    def refuse_sim(self, kind: str) -> None:  # noqa: B027 - optional hook
+        """The lockstep driver refused a SIM frame of this kind (``foreign_session``)
+        and did not act on it; a node that keeps a :class:`BusReport` counts it."""
 
 
 class CanNode(Node):
@@ -191,6 +200,8 @@ class CanNode(Node):
         self._pack_of = {
             name: self.packers[sender].pack for name, sender in self._sender_of.items()
         }
+        #: SIM frames the lockstep driver refused, by kind (:meth:`refuse_sim`)
+        self.sim_refused: dict[str, int] = {}
 
     def receive(self, msg: can.Message, now_ms: int) -> None:
         decoded = self.parser.parse(msg, now_ms)
@@ -218,7 +229,11 @@ class CanNode(Node):
             address_conflicts=conflicts,
             frames_lost=dict(self.parser.frames_lost),
             streams_invalid=dict(self.parser.streams_invalid),
+            sim_refused=dict(self.sim_refused),
         )
+
+    def refuse_sim(self, kind: str) -> None:
+        self.sim_refused[kind] = self.sim_refused.get(kind, 0) + 1
 
     def pack(self, name: str, signals: Mapping[str, float]) -> can.Message:
         """Pack ``name`` as the identity of this process that sends it."""

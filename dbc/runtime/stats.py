@@ -33,6 +33,8 @@ class RuntimeStats:
     lateness_s: array = field(default_factory=lambda: array("d"))
     overruns: int = 0  # realtime: a tick started after the next one was due
     sync_resends: int = 0  # lockstep master: SIM_SYNC said again (a frame was lost)
+    #: lockstep: SIM frames refused, by kind (``foreign_session``: another run's session)
+    sim_refused: dict[str, int] = field(default_factory=dict)
     deadline_misses: int = 0  # realtime: a tick late by more than the budget
     #: realtime with managed garbage collection: collections run in a tick's slack
     gc_collections: int = 0

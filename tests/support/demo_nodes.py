@@ -16,6 +16,9 @@ and as a demo, run by its path from the checkout:
     python tests/support/demo_nodes.py --role tcu & \\
     python tests/support/demo_nodes.py --role bench                    # lockstep, udp
 
+Lockstep roles take the run's session value from ``--session`` or ``HEVAMT_SESSION``
+(none: 0, as nodes started by hand), as ``tcu`` and ``plant-node`` do.
+
 Not part of the shipped ``dbc`` package: a stand-in for nodes, not a node.
 """
 
@@ -35,6 +38,7 @@ from dbc.codec import Decoded
 from dbc.database import Contract, received_by
 from dbc.errors import BusLayerError
 from dbc.runtime import (
+    SESSION_UNSET,
     CanNode,
     LockstepMaster,
     LockstepParticipant,
@@ -43,7 +47,9 @@ from dbc.runtime import (
     RuntimeStats,
     StopFlag,
     default_participants,
+    parse_session,
     run_inproc,
+    session_from_env,
 )
 from dbc.transport import open_bus, resolve
 
@@ -182,9 +188,16 @@ def run_role(
     die_at: int | None = None,
     fixed_content: bool = False,
     drop_sync: int | None = None,
+    session: int | None = None,
 ) -> list[RuntimeStats]:
-    """Run one demo role (or ``all`` in process) and return the stats."""
+    """Run one demo role (or ``all`` in process) and return the stats.
+
+    :param session: the lockstep session (``None``: ``HEVAMT_SESSION``, else unset).
+    """
     contract = database.load()
+    if session is None:
+        env = session_from_env(contract)
+        session = env if env is not None else SESSION_UNSET
     stop = StopFlag().install()
     try:
         if role == "all":
@@ -198,6 +211,7 @@ def run_role(
                 [(n, periods[n.identities[0]]) for n in nodes[1:]],
                 max_ticks=ticks,
                 stop=stop,
+                session=session,
             )
             return list(stats.values())
         options = {"port": port} if port is not None else {}
@@ -222,6 +236,7 @@ def run_role(
                     timeout_s=timeout_s,
                     join_timeout_s=join_timeout_s,
                     stop=stop,
+                    session=session,
                 )
                 return [master.run(max_ticks=ticks)]
             period = chosen.get(node.identities[0], contract.period_ms(node.identities))
@@ -234,6 +249,7 @@ def run_role(
                     timeout_s=timeout_s,
                     join_timeout_s=join_timeout_s,
                     stop=stop,
+                    session=session,
                 ).run()
             ]
         finally:
@@ -272,9 +288,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--die-at", type=int, help=argparse.SUPPRESS)  # crash test hook
     parser.add_argument("--drop-sync", type=int, help=argparse.SUPPRESS)  # loss test hook
     parser.add_argument("--tx-log", type=Path, help="write every sent frame to this file")
+    parser.add_argument(
+        "--session", help="lockstep session value, 1..65535 (default $HEVAMT_SESSION, else none)"
+    )
     args = parser.parse_args(argv)
     if args.ticks <= 0:
         parser.error("--ticks must be positive")
+    try:
+        session = None if args.session is None else parse_session(args.session, database.load())
+    except ValueError as exc:
+        parser.error(str(exc))
     log = args.tx_log.open("w") if args.tx_log else None
     try:
         stats = run_role(
@@ -290,6 +313,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.join_timeout,
             args.die_at,
             drop_sync=args.drop_sync,
+            session=session,
         )
     except BusLayerError as exc:
         print(f"{args.role}: {exc}", file=sys.stderr)
@@ -311,6 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{s.node}: {s.clock} {s.ticks} ticks in {s.wall_s:.2f} s (rtf {s.rtf:.2f}), "
             f"sent {s.frames_sent}, received {s.frames_received}{extra}"
             + (f", SIM_SYNC resent {s.sync_resends}" if s.sync_resends else "")
+            + "".join(f", SIM refused {n} {kind}" for kind, n in sorted(s.sim_refused.items()))
         )
     return 1 if any(s.interrupted for s in stats) else 0
 

@@ -81,8 +81,9 @@ def test_rows_follow_cycle_and_dlc(db: Database) -> None:
 def test_everything_adds_the_daq_and_lockstep_traffic(db: Database) -> None:
     control = worst_case_load(db).total
     everything = worst_case_load(db, exclude=())
-    # DAQ 8 bytes, SIM_SYNC 5 bytes, SIM_ACK 6 bytes, each every 1 ms
-    assert everything.total == pytest.approx(control + (160 + 130 + 140) / 1000)
+    # DAQ, SIM_SYNC and SIM_ACK 8 bytes each, each every 1 ms
+    assert everything.total == pytest.approx(control + (160 + 160 + 160) / 1000)
+    assert everything.total < 1.0
     assert everything.excluded == ()
 
 

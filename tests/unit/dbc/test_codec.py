@@ -81,7 +81,7 @@ def test_round_trip_through_parser() -> None:
 def test_same_pgn_from_another_sender_is_found_by_pgn() -> None:
     # SIM_ACK is defined with the TCU's address; the bench sends it with its own
     frame = Packer(CONTRACT, "BENCH").pack(
-        "SIM_ACK", {"SimTick": 7, "SimNode": 0xF9, "SimAckKind": 0}
+        "SIM_ACK", {"SimTick": 7, "SimNode": 0xF9, "SimAckKind": 0, "SimSession": 1}
     )
     assert frame.arbitration_id & 0xFF == 0xF9
     assert CONTRACT.lookup(frame.arbitration_id) is CONTRACT.message("SIM_ACK")

@@ -48,8 +48,8 @@ MESSAGES: dict[str, tuple[int, int, int, int | None, int, int, str, tuple[str, .
     "BMS_STAT": (0xFF60, 6, 0x94, None, 100, 8, "CRC8_SAE_J1850", ("BMS",)),
     "BENCH_CTRL": (0xFF70, 3, 0xF9, None, 100, 6, "CRC8_SAE_J1850", ("BENCH",)),
     "DAQ": (0xFF80, 6, 0x96, None, 1, 8, "CRC8_SAE_J1850", ("PLANT",)),
-    "SIM_SYNC": (0xFFF0, 6, 0x96, None, 1, 5, "none", ("PLANT",)),
-    "SIM_ACK": (0xFFF1, 6, 0x03, None, 1, 6, "none", ("TCU", "BENCH")),
+    "SIM_SYNC": (0xFFF0, 6, 0x96, None, 1, 8, "none", ("PLANT",)),
+    "SIM_ACK": (0xFFF1, 6, 0x03, None, 1, 8, "none", ("TCU", "BENCH")),
 }
 
 # The 29-bit IDs written out (priority << 26 | PGN << 8 | SA, DA in PS for PDU1).
@@ -378,10 +378,13 @@ ROUND_TRIPS: dict[str, tuple[dict[str, float], str]] = {
     "DAQ": ({"VehicleAccel": -1.234, "ClutchSlipSpeed": -3000.5, "ClutchTorque": 2000.3,
              "PlantFltAddressConflict": 0, "Counter": 8, "CRC": 0x6D},
             "2EFB3CA2479C886D"),
-    # 123456789 = 0x075BCD15; state 1 in bits 32-33, bits 34-39 unused
-    "SIM_SYNC": ({"SimTick": 123456789, "SimState": 1}, "15CD5B07FD"),
-    # 3000000 = 0x002DC6C0; node 0xF9; kind 1 in bits 40-41
-    "SIM_ACK": ({"SimTick": 3_000_000, "SimNode": 0xF9, "SimAckKind": 1}, "C0C62D00F9FD"),
+    # 123456789 = 0x075BCD15; state 1 in bits 32-33, bits 34-39 unused; session 0xBEEF;
+    # culprit 0xFF (none named)
+    "SIM_SYNC": ({"SimTick": 123456789, "SimState": 1, "SimSession": 0xBEEF, "SimCulprit": 0xFF},
+                 "15CD5B07FDEFBEFF"),
+    # 3000000 = 0x002DC6C0; node 0xF9; kind 1 in bits 40-41, bits 42-47 unused; session 0x1234
+    "SIM_ACK": ({"SimTick": 3_000_000, "SimNode": 0xF9, "SimAckKind": 1, "SimSession": 0x1234},
+                "C0C62D00F9FD3412"),
 }
 
 
