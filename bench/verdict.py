@@ -2,12 +2,17 @@
 
 A run is valid only when nothing a test engineer would distrust happened in it
 (docs/design.md section 8): no consumed frame was dropped for its length,
-checksum, counter, data or range at any node; no message timed out; the TCU
+checksum, counter (a repeat, or a step beyond the message's max delta), data or
+range at any node; no received stream went INVALID (its E2E state, dbc.e2e_state:
+a replay, a second sender with the same address, a burst of corrupt frames); no
+message timed out; the TCU
 never entered its safe state; every shift completed; no node saw a frame under
 its own source address that it did not send; a realtime run stayed within its
 deadline-miss budget; the run ran to its end without an error. Frames of
 unknown ids and frames from senders a node does not accept are counted, not
-invalidating: a shared bus has other nodes.
+invalidating: a shared bus has other nodes. Frames lost on the way (a counter
+step within the max delta: the next frame was accepted) are counted, not
+invalidating: a lost frame is not an attack, and a gap that matters is a time-out.
 
 Everything here is a pure function of the run's figures as ``metrics.json``
 carries them, so ``bench report`` and a reader of the file reach the same
@@ -24,7 +29,8 @@ from dbc.runtime import BusReport
 from plant_node.node import IDENTITIES as PLANT_IDENTITIES
 
 #: rejection kinds (dbc.codec.Reject values) that mean a node dropped a frame it
-#: needed: the run's control loops ran on less than the bus carried
+#: needed: the run's control loops ran on less than the bus carried (counter_skipped:
+#: a step beyond the message's max delta; smaller steps are accepted, frames_lost)
 INVALIDATING_REJECTS = (
     "wrong_dlc",
     "bad_checksum",
@@ -92,6 +98,12 @@ def invalid_reasons(facts: RunFacts) -> list[str]:
         if dropped:
             detail = _counts(account.rejected, INVALIDATING_REJECTS)
             reasons.append(f"{node} dropped {dropped} frames it consumes ({detail})")
+        for message, times in sorted(account.streams_invalid.items()):
+            if times:
+                reasons.append(
+                    f"{node}: {message} stream invalid {times} time{'s' if times != 1 else ''} "
+                    "(counter/checksum errors)"
+                )
         if account.address_conflicts:
             addresses = source_addresses(node)
             plural = "es" if "," in addresses else ""

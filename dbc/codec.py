@@ -547,7 +547,7 @@ class Parser:
         #: frames of known messages that this node does not consume.
         self.ignored = 0
         #: message name -> frames lost on the way (counter steps 2..max delta: the
-        #: frame after the gap was accepted).
+        #: frame after the gap was accepted; not counted while its stream is INVALID).
         self.frames_lost: Counter[str] = Counter()
         #: message name -> times one of its streams became INVALID (E2E state).
         self.streams_invalid: Counter[str] = Counter()
@@ -610,8 +610,8 @@ class Parser:
         check, lost = counter_check(previous, counter, rx.stream.max_delta)
         name = rx.name
         if check is CounterCheck.LOST:
-            self.frames_lost[name] += lost
             if self._stream_frame(rx, key, True):
+                self.frames_lost[name] += lost  # only where the frame is taken
                 return True
             self.untrusted[name] += 1
             return False

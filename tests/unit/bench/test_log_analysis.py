@@ -88,8 +88,10 @@ def test_corrupted_frames_in_a_log_are_counted_not_used(tmp_path: Path) -> None:
         recorder.record(msg, tick)
     recorder.close()
     log = read_log(log_path, CONTRACT, ["DAQ"])
-    assert len(log.get("DAQ")) == 98  # the garbage one and the one after it (counter skip)
-    assert log.rejected == {"DAQ:bad_checksum": 1, "DAQ:counter_skipped": 1}
+    # the garbage one only: the frame after it steps the counter by 2, within the max
+    # delta (one frame lost on the way), and is accepted
+    assert len(log.get("DAQ")) == 99
+    assert log.rejected == {"DAQ:bad_checksum": 1}
 
 
 def _record_tcu_stat(

@@ -72,6 +72,11 @@ def test_a_real_run_is_valid(validator: jsonschema.Draft202012Validator, metrics
     assert set(runs[3]["actuator"]) == {"rmse_rad", "max_abs_error_rad", "overshoot_rad"}
     assert runs[3]["shifts"][0]["to"] == 0 and runs[3]["shifts"][0]["t2_t3_ms"] is None
     assert set(runs[0]["bus"]) == {"TCU", "PLANT", "BENCH"}
+    # the E2E stream figures, in every node's account; a clean run lost and
+    # invalidated nothing
+    for run in runs:
+        for account in run["bus"].values():
+            assert account["frames_lost"] == {} and account["streams_invalid"] == {}
     assert runs[2]["predictor_sha256"] is not None and runs[0]["predictor_sha256"] is None
 
 
@@ -89,6 +94,18 @@ def _drop_actuator_field(data: Metrics) -> None:
 
 def _drop_bus_counts(data: Metrics) -> None:
     del data["runs"][0]["bus"]["TCU"]["rejected"]
+
+
+def _drop_streams_invalid(data: Metrics) -> None:
+    del data["runs"][0]["bus"]["PLANT"]["streams_invalid"]
+
+
+def _zero_frames_lost(data: Metrics) -> None:
+    data["runs"][0]["bus"]["PLANT"]["frames_lost"] = {"SAC_CMD": 0}  # non-zero only
+
+
+def _string_streams_invalid(data: Metrics) -> None:
+    data["runs"][0]["bus"]["TCU"]["streams_invalid"] = {"EMT_SENS2": "1"}
 
 
 def _string_duration(data: Metrics) -> None:
@@ -127,6 +144,9 @@ def _extra_field(data: Metrics) -> None:
         _drop_shift_field,
         _drop_actuator_field,
         _drop_bus_counts,
+        _drop_streams_invalid,
+        _zero_frames_lost,
+        _string_streams_invalid,
         _string_duration,
         _string_frames,
         _string_override,
@@ -146,3 +166,15 @@ def test_the_schema_rejects(
     assert _errors(validator, bad), f"{mutate.__name__} was accepted"
     with pytest.raises(jsonschema.ValidationError):
         validator.validate(bad)
+
+
+@pytest.mark.slow
+def test_the_stream_figures_of_a_replayed_run_are_valid(
+    validator: jsonschema.Draft202012Validator, metrics: Metrics
+) -> None:
+    replayed = copy.deepcopy(metrics)
+    bus = replayed["runs"][0]["bus"]
+    bus["PLANT"]["frames_lost"] = {"SAC_CMD": 12, "TSC1": 1}
+    bus["PLANT"]["streams_invalid"] = {"SAC_CMD": 2}
+    bus["TCU"]["streams_invalid"] = {"TC1": 1}
+    assert _errors(validator, replayed) == []
