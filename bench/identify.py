@@ -197,7 +197,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--out", type=Path, default=None,
                     help="predictor file to write (.npz, metadata also as .json; default: "
-                    "spc_predictor.npz beside the experiment's logs; the shipped file "
+                    "spc_predictor.npz in the experiment's folder (--logs); the shipped file "
                     "changes only when named: --out tcu/data/spc_predictor.npz); with "
                     "--check the file to compare with (default: the shipped one)")
     ap.add_argument("--logs", type=Path, default=None, metavar="DIR",
@@ -277,7 +277,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         sys.stdout.write(f"--check: {reference} reproduced (matrices within "
                          f"{CHECK_TOLERANCE:g})\n")
         return 0
-    out = args.out if args.out is not None else log_dir / "spc_predictor.npz"
+    out = args.out if args.out is not None else log_dir.parent / "spc_predictor.npz"
     save_predictors(out, preds, meta)
     sys.stdout.write(f"wrote {out} (use it: bench run --predictor {out})\n")
     return 0

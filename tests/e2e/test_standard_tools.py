@@ -76,6 +76,8 @@ def test_outside_listener_log_decodes_with_cantools(
         str(port),
         "--lockstep-timeout",
         "20",
+        "--session",  # nodes started by hand and the attached bench share one run session
+        "4242",
     ]
     listener_log = tmp_path / "listener.log"
     listener = subprocess.Popen(
@@ -141,6 +143,8 @@ def test_outside_listener_log_decodes_with_cantools(
                 str(port),
                 "--lockstep-timeout",
                 "20",
+                "--session",
+                "4242",
                 "--out",
                 str(tmp_path / "run"),
                 "--no-plots",

@@ -120,9 +120,9 @@ def test_identify_without_out_leaves_the_shipped_file_alone(tmp_path: Path) -> N
 
     shipped = default_predictor_path()
     before = shipped.read_bytes()
-    assert main(["--duration", "0.6", "--seed", "5", "--logs", str(tmp_path)]) == 0
+    assert main(["--duration", "1.0", "--seed", "9", "--logs", str(tmp_path)]) == 0
     assert shipped.read_bytes() == before
-    assert (tmp_path / "spc_predictor.npz").exists()  # beside the experiment's logs
+    assert (tmp_path / "spc_predictor.npz").exists()  # in the experiment's folder
 
 
 def test_records_need_every_point(tmp_path: Path) -> None:
