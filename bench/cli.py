@@ -168,6 +168,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
                 if result.error:
                     print(f"bench run: {spec.label}: {result.error}", file=sys.stderr)
+                    # what else the nodes saw may name the cause (a forged abort is an
+                    # address conflict at the master)
+                    others = [r for r in result.invalid_reasons if not r.startswith("error: ")]
+                    if others:
+                        print(f"bench run: {spec.label} also: {'; '.join(others)}", file=sys.stderr)
                     status = 1
                     break
                 if not result.valid and not stop:

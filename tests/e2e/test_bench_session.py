@@ -39,8 +39,11 @@ class Forger(threading.Thread):
     """Sniffs the run's SIM_SYNC(k) (k >= ``after``, state Run) and sends one
     SIM_SYNC(k, Abort) of another session under the same identifier."""
 
-    def __init__(self, endpoint: tuple[str, int], after: int = 500) -> None:
+    def __init__(
+        self, endpoint: tuple[str, int], after: int = 500, copy_session: bool = False
+    ) -> None:
         super().__init__(daemon=True)
+        self.copy_session = copy_session
         self.config = resolve("udp_multicast", endpoint[0], {"port": endpoint[1]})
         self.after = after
         self.halt = threading.Event()
@@ -59,7 +62,8 @@ class Forger(threading.Thread):
                 tick, state, session = reader.read_sync(msg)
                 if state is not SimState.RUN or tick < self.after:
                     continue
-                forged = SimFrames(CONTRACT, "PLANT", session ^ 0xA5A5).sync(tick, SimState.ABORT)
+                as_session = session if self.copy_session else session ^ 0xA5A5
+                forged = SimFrames(CONTRACT, "PLANT", as_session).sync(tick, SimState.ABORT)
                 assert forged.arbitration_id == msg.arbitration_id  # the same ID, tick, SA
                 assert bytes(forged.data[:4]) == bytes(msg.data[:4])
                 bus.send(forged)
@@ -119,3 +123,32 @@ def test_a_forged_abort_of_another_session_is_refused_counted_and_logged(
     sessions = {reader.read_sync(m)[2] for m in log if reader.is_sync(m)}
     assert sessions == {forger.run_session, forger.run_session ^ 0xA5A5}
     assert forger.run_session != 0
+
+
+@pytest.mark.udp
+def test_a_forged_abort_that_copies_the_session_ends_the_run_and_names_the_conflict(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    """A forger who copies the session is obeyed (the session does not authenticate:
+    docs/design.md section 10); the run ends with exit 1, and the bench names the
+    cause: the plant saw a SIM_SYNC under its own address that it did not send."""
+    forger = Forger(udp_endpoint, copy_session=True)
+    forger.start()
+    try:
+        result = subprocess.run(  # noqa: PLW1510 - the return code is asserted
+            [
+                *BENCH, "run", "--scenario", "bench-accel", "--strategy", "none",
+                "--transport", "udp", "--channel", udp_endpoint[0],
+                "--port", str(udp_endpoint[1]), "--out", str(tmp_path), "--no-plots",
+            ],
+            capture_output=True, text=True, timeout=300,
+        )
+    finally:
+        forger.halt.set()
+        forger.join(timeout=5)
+    assert forger.forged is not None, "no SIM_SYNC sniffed"
+    assert result.returncode == 1, result.stderr
+    (also,) = [ln for ln in result.stderr.splitlines() if " also: " in ln]
+    assert "PLANT (0x96" in also and "address conflict" in also, also
+    (run,) = json.loads((tmp_path / "metrics.json").read_text())["runs"]
+    assert run["valid"] is False and run["bus"]["PLANT"]["address_conflicts"] >= 1
