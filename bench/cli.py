@@ -12,7 +12,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from bench import identify, scenarios
+from bench import identify, scenarios, send
 from bench.export import export_log
 from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
 from bench.report import build_markdown, write_report
@@ -335,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(bench identify --help)",
     )
     ident.set_defaults(delegate=identify.main)
+    send.add_parsers(sub)  # bench send, bench shift GEAR (bench/send.py)
     return parser
 
 
