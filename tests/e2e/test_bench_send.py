@@ -121,7 +121,7 @@ def test_python_can_and_the_documented_crc_make_a_realtime_tcu_shift(
     bus = can.Bus(interface="udp_multicast", channel=group, port=port, fd=False)
     try:
         assert _wait_for_nodes(bus, db, 30.0) == 4  # realtime default: 4th at 40 km/h
-        gears: list[int] = []
+        gears: list[int] = [4]
         phases: set[int] = set()
         t0 = time.monotonic()
         k = 0
@@ -147,7 +147,7 @@ def test_python_can_and_the_documented_crc_make_a_realtime_tcu_shift(
             if reached is not None and time.monotonic() - t0 > reached + 0.5:
                 break
         assert reached is not None, f"gears {gears}, phases {sorted(phases)}"
-        assert gears[0] == 4 and gears[-1] == 5, gears
+        assert [g for g in gears if g != 0] == [4, 5], gears  # neutral in between
         assert {1, 2, 3, 4, 5} <= phases, phases  # a real shift, phase by phase
         bus.send(bench_ctrl(run_state=2, mode=1, demand_nm=800.0, counter=(k // 2 + 1) % 16))
         for node in nodes:  # both exit on BENCH_CTRL End
@@ -193,3 +193,22 @@ def test_bench_send_refuses_a_silent_bus_in_one_line(udp_endpoint: tuple[str, in
         "bench send: no ETC2 heard in 1.5 s to learn the present gear: is a realtime TCU on "
         "this bus? (or give --gear N)"
     ]
+
+
+def test_api_starts_nodes_and_runs_a_realtime_scenario_attached(
+    udp_endpoint: tuple[str, int], tmp_path: Path
+) -> None:
+    """bench.api.start_nodes puts a realtime TCU and plant on the bus; bench.api.run
+    drives them attached, as ``bench run --attach --clock realtime`` does."""
+    from bench import api
+
+    group, port = udp_endpoint
+    with api.start_nodes("none", channel=group, port=port, clock="realtime") as nodes:
+        figures = api.run(
+            "sim1", strategy="none", transport="udp", clock="realtime", attach=True,
+            channel=group, port=port, miss_budget=10**6, out_dir=tmp_path,
+        )
+        shifts = [(s.from_gear, s.to_gear, s.completed, s.abort) for s in figures.shifts]
+        assert shifts == [(4, 5, True, None)], (shifts, figures.invalid_reasons)
+        codes = {name: p.wait(timeout=10) for name, p in nodes.processes.items()}
+        assert codes == {"plant-node": 0, "tcu": 0}, codes  # both exit on BENCH_CTRL End
