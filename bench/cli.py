@@ -13,7 +13,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from bench import identify, scenarios, send
-from bench.export import export_log
+from bench.export import DECODED_FORMATS, DEFAULT_FORMATS, FORMATS, check_formats, export
 from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
 from bench.report import build_markdown, write_report
 from bench.run import (
@@ -312,9 +312,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     busload.add_argument("log", nargs="?", type=Path, help="a log readable by can.LogReader")
     busload.set_defaults(handler=_cmd_busload)
-    export = sub.add_parser("log-export", help="write a run log as candump .log and .asc")
+    export = sub.add_parser(
+        "log-export",
+        help="write a run log as candump .log and .asc; --mf4: ASAM MDF 4 bus logging; "
+        "--decoded: decoded signals as CSV and MF4",
+    )
     export.add_argument("log", type=Path, help="a log readable by can.LogReader (.blf)")
     export.add_argument("--out", type=Path, help="folder (default: beside the log)")
+    export.add_argument(
+        "--mf4", action="store_true", help="also <log>.mf4, ASAM MDF 4 bus logging (asammdf)"
+    )
+    export.add_argument(
+        "--decoded",
+        action="store_true",
+        help="also the decoded signals: <log>_decoded/<MESSAGE>.csv (t_s and every "
+        "signal in physical units) and <log>_decoded.mf4 (a channel group per message)",
+    )
+    export.add_argument(
+        "--format",
+        action="append",
+        metavar="FMT",
+        help=f"only these formats (repeatable; {', '.join(FORMATS)})",
+    )
     export.set_defaults(handler=_cmd_log_export)
     report = sub.add_parser("report", help="rebuild report.md and plots from a run folder")
     report.add_argument("dir", type=Path)
@@ -343,7 +362,22 @@ def _cmd_log_export(args: argparse.Namespace) -> int:
     if not args.log.exists():
         print(f"bench log-export: no such log {args.log}", file=sys.stderr)
         return 2
-    for path in export_log(args.log, args.out):
+    formats = list(args.format or DEFAULT_FORMATS)
+    if args.mf4:
+        formats.append("mf4")
+    if args.decoded:
+        formats += DECODED_FORMATS
+    try:
+        formats = list(check_formats(formats))
+    except ValueError as exc:  # checked before anything is written
+        print(f"bench log-export: {exc}", file=sys.stderr)
+        return 2
+    try:
+        paths = export(args.log, args.out, formats)
+    except (OSError, ImportError) as exc:
+        print(f"bench log-export: {exc}", file=sys.stderr)
+        return 1
+    for path in paths:
         print(path)
     return 0
 
