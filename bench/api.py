@@ -394,6 +394,7 @@ def start_nodes(
     interface: str = "udp_multicast",
     clock: str = "realtime",
     session: int | None = None,
+    scenario: str | None = None,
     plant_settings: Mapping[str, SettingValue] | None = None,
     settle_s: float = 1.0,
 ) -> Iterator[Nodes]:
@@ -402,7 +403,9 @@ def start_nodes(
     For ``run(..., transport="udp", attach=True, channel=..., port=...)`` (in lockstep
     give both the same ``session``), ``bench send``/``bench shift``, or a python-can
     script of your own (``can.Bus(**nodes.bus_kwargs())``). The plant's settings are
-    ``plant-node --set`` ones (``gear``, ``vehicle_speed_kmh``, ``engine_on``, ...).
+    ``plant-node --set`` ones (``gear``, ``vehicle_speed_kmh``, ``engine_on``, ...), on
+    top of those of ``scenario`` (the plant ``bench run`` would start for it; default
+    none: the plant's defaults, 4th at 40 km/h with the engine on).
 
     :param settle_s: wait this long after starting (the processes import and open the bus).
     :raises SettingsError: an unknown strategy or clock.
@@ -417,7 +420,15 @@ def start_nodes(
         common += ["--port", str(port)]
     if session is not None:
         common += ["--session", str(session)]
-    sets = [a for k, v in (plant_settings or {}).items() for a in ("--set", f"{k}={_text(v)}")]
+    chosen: dict[str, str] = {}
+    if scenario is not None:
+        if scenario not in scenarios.SCENARIOS:
+            raise SettingsError(
+                f"unknown scenario {scenario!r}; valid: {', '.join(scenarios.SCENARIOS)}"
+            )
+        chosen.update(scenarios.build(scenario, {}).plant_settings())
+    chosen.update({k: _text(v) for k, v in (plant_settings or {}).items()})
+    sets = [a for k, v in chosen.items() for a in ("--set", f"{k}={v}")]
     nodes = Nodes(interface, channel, port, clock)
     argv = {
         "plant-node": [sys.executable, "-m", "plant_node.cli", *sets, *common],

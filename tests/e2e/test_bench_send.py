@@ -203,7 +203,9 @@ def test_api_starts_nodes_and_runs_a_realtime_scenario_attached(
     from bench import api
 
     group, port = udp_endpoint
-    with api.start_nodes("none", channel=group, port=port, clock="realtime") as nodes:
+    with api.start_nodes(
+        "none", channel=group, port=port, clock="realtime", scenario="sim1"
+    ) as nodes:
         figures = api.run(
             "sim1", strategy="none", transport="udp", clock="realtime", attach=True,
             channel=group, port=port, miss_budget=10**6, out_dir=tmp_path,
