@@ -10,11 +10,10 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from tqdm import tqdm
-
 from bench import identify, scenarios, send
 from bench.export import DECODED_FORMATS, DEFAULT_FORMATS, FORMATS, check_formats, export
 from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
+from bench.progress import RunProgress
 from bench.report import build_markdown, write_report
 from bench.run import (
     RunError,
@@ -146,39 +145,38 @@ def _cmd_run(args: argparse.Namespace) -> int:
     metrics: dict[str, object] = {"version": 1, "runs": []}
     runs: list[dict[str, object]] = metrics["runs"]  # type: ignore[assignment]
     status = 0
+    show_progress = sys.stderr.isatty() or args.progress
     try:
-        with tqdm(
-            specs,
-            desc="bench run",
-            unit="run",
-            file=sys.stderr,
-            disable=not sys.stderr.isatty() and not args.progress,
-        ) as bar:
-            for spec in bar:
-                if stop:
-                    break
-                bar.set_postfix_str(f"{spec.scenario_name} {spec.tcu.label}")
-                try:
-                    result = run_one(spec, stop=stop)
-                except RunError as exc:
-                    print(f"bench run: {spec.label}: {exc}", file=sys.stderr)
-                    status = 1
-                    break
-                runs.append(result.as_json())
-                write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
-                if result.error:
-                    print(f"bench run: {spec.label}: {result.error}", file=sys.stderr)
-                    # what else the nodes saw may name the cause (a forged abort is an
-                    # address conflict at the master)
-                    others = [r for r in result.invalid_reasons if not r.startswith("error: ")]
-                    if others:
-                        print(f"bench run: {spec.label} also: {'; '.join(others)}", file=sys.stderr)
-                    status = 1
-                    break
-                if not result.valid and not stop:
-                    reasons = "; ".join(result.invalid_reasons)
-                    print(f"bench run: {spec.label} invalid: {reasons}", file=sys.stderr)
-                    status = status or EXIT_INVALID
+        # one bar per run, in simulated seconds (bench.progress)
+        for index, spec in enumerate(specs, 1):
+            if stop:
+                break
+            label = f"{index}/{len(specs)} {spec.scenario_name} {spec.tcu.label}"
+            expected = spec.scenario.expected_s()
+            try:
+                with RunProgress(label, expected, show_progress, sys.stderr) as bar:
+                    result = run_one(spec, stop=stop, on_tick=bar.hook)
+                    if not stop:
+                        bar.finish(result.sim_time_s)
+            except RunError as exc:
+                print(f"bench run: {spec.label}: {exc}", file=sys.stderr)
+                status = 1
+                break
+            runs.append(result.as_json())
+            write_atomic(out / "metrics.json", json.dumps(metrics, indent=1))
+            if result.error:
+                print(f"bench run: {spec.label}: {result.error}", file=sys.stderr)
+                # what else the nodes saw may name the cause (a forged abort is an
+                # address conflict at the master)
+                others = [r for r in result.invalid_reasons if not r.startswith("error: ")]
+                if others:
+                    print(f"bench run: {spec.label} also: {'; '.join(others)}", file=sys.stderr)
+                status = 1
+                break
+            if not result.valid and not stop:
+                reasons = "; ".join(result.invalid_reasons)
+                print(f"bench run: {spec.label} invalid: {reasons}", file=sys.stderr)
+                status = status or EXIT_INVALID
     except OutputError as exc:
         print(f"bench run: {exc}", file=sys.stderr)
         return 1

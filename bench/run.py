@@ -311,7 +311,8 @@ def run_one(
     marked invalid.
 
     :param stop: set by SIGINT/SIGTERM: the run ends early, its log and metrics kept.
-    :param on_tick: called with the bench's tick (progress).
+    :param on_tick: progress: called with the tick reached (ms simulated), about every
+        100 ticks (inproc), at every bench step (lockstep, realtime); not per tick.
     :raises RunError: a node died or went silent, or the bus could not be opened.
     """
     spec = spec.with_endpoint()
@@ -333,7 +334,7 @@ def run_one(
     try:
         try:
             if spec.transport is Transport.INPROC:
-                outcome = _run_inproc(contract, spec, bench, stop)
+                outcome = _run_inproc(contract, spec, bench, stop, on_tick)
             else:
                 outcome = _run_processes(contract, spec, bench, stop, on_tick)
         except (BusLayerError, LockstepError) as exc:
@@ -400,13 +401,22 @@ def run_one(
 
 
 def _run_inproc(
-    contract: database.Contract, spec: RunSpec, bench: BenchNode, stop: StopFlag
+    contract: database.Contract,
+    spec: RunSpec,
+    bench: BenchNode,
+    stop: StopFlag,
+    on_tick: Callable[[int], None] | None = None,
 ) -> DriverOutcome:
     """Plant, TCU and bench in this process, in lockstep order."""
     plant = PlantNode(contract, config=PlantConfig.from_overrides(spec.scenario.plant_settings()))
     tcu = spec.tcu.node(contract)
     all_stats = run_inproc(
-        contract, plant, [(tcu, 1), (bench, bench.period_ms)], stop=stop, session=_session(spec)
+        contract,
+        plant,
+        [(tcu, 1), (bench, bench.period_ms)],
+        stop=stop,
+        session=_session(spec),
+        on_tick=on_tick,
     )
     return DriverOutcome(
         all_stats["PLANT"], bus={"TCU": tcu.bus_report(), "PLANT": plant.bus_report()}
@@ -543,7 +553,9 @@ def _run_processes(
 
         watchdog = children.death_reason
         if spec.clock is Clock.REALTIME:
-            return _run_realtime(contract, bus, bench, children, stop, watchdog, stats_dir)
+            return _run_realtime(
+                contract, bus, bench, children, stop, watchdog, stats_dir, on_tick
+            )
         participant = LockstepParticipant(
             contract,
             bus,
@@ -584,10 +596,13 @@ def _run_realtime(
     stop: StopFlag,
     watchdog: Callable[[], str | None],
     stats_dir: Path,
+    on_tick: Callable[[int], None] | None = None,
 ) -> DriverOutcome:
     """The bench on the wall clock beside realtime children (HIL-style run)."""
 
     def check(tick: int) -> None:
+        if on_tick is not None:
+            on_tick(tick)
         if tick % 100 == 0:
             reason = watchdog()
             if reason is not None:
@@ -620,7 +635,8 @@ def _run_attached(
 ) -> DriverOutcome:
     """The bench alone on a bus where the other nodes already run (``--attach``)."""
     if spec.clock is Clock.REALTIME:
-        stats = RealtimeLoop(bus, bench, contract, bench.period_ms, stop=stop).run()
+        loop = RealtimeLoop(bus, bench, contract, bench.period_ms, stop=stop, on_tick=on_tick)
+        stats = loop.run()
         return DriverOutcome(stats, deadline_misses=stats.deadline_misses)
     participant = LockstepParticipant(
         contract,

@@ -160,6 +160,16 @@ class Scenario:
         base = BenchCommand(mass_kg=s.mass_kg, grade_deg=s.grade_deg)
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
 
+    #: how long the scenario usually runs, simulated s (``None``: up to its time-out)
+    typical_s: float | None = None
+
+    def expected_s(self) -> float:
+        """The simulated length to expect, s, for a progress bar: the length the
+        scenario states, capped by its time-out (it ends at the time-out at the
+        latest; a bar may end early when the scenario ends)."""
+        cap = self.settings.timeout_s
+        return cap if self.typical_s is None else min(self.typical_s, cap)
+
     def update(self, obs: Observation) -> BenchCommand:
         raise NotImplementedError
 
@@ -189,6 +199,8 @@ class SingleShift(Scenario):
         self.speed_kmh, self.engine_on = speed_kmh, engine_on
         self.mode_before, self.mode_after = mode_before, mode_after
         self.request_ms = request_ms
+        # the request, a shift (under 1 s on every strategy), the settling
+        self.typical_s = (request_ms + 1_000 + SETTLE_MS) / 1e3
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -240,6 +252,8 @@ class GearSweep(Scenario):
         self.hybrid_above_kmh, self.torque_nm = hybrid_above_kmh, torque_nm
         self.requested = 1 if upshift else 8
         self.last_gear = 8 if upshift else 1
+        # seven shifts while the truck speeds up (about 87 s) or slows down (about 72 s)
+        self.typical_s = 90.0 if upshift else 75.0
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -285,6 +299,7 @@ class Pickup(Scenario):
     def __init__(self, settings: Settings, request_ms: int = 500) -> None:
         super().__init__(settings)
         self.request_ms = request_ms
+        self.typical_s = (request_ms + 500 + SETTLE_MS) / 1e3  # a pickup takes < 0.5 s
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import can
 
@@ -22,6 +22,8 @@ def run_inproc(
     max_ticks: int | None = None,
     stop: StopFlag | None = None,
     session: int = SESSION_UNSET,
+    on_tick: Callable[[int], None] | None = None,
+    tick_every: int = 100,
 ) -> dict[str, RuntimeStats]:
     """Run master and participants in this process, in lockstep order, no threads.
 
@@ -29,6 +31,8 @@ def run_inproc(
     :param max_ticks: stop after this many ticks even if the master goes on.
     :param session: the run's session value, in every SIM frame (the same frames as
         a lockstep run's over a bus; no foreign frame can reach a node here).
+    :param on_tick: called with the tick every ``tick_every`` ticks (progress; the
+        loop is hot, so not on every tick).
     :returns: stats per node identity.
     """
     master_sim = SimFrames(contract, master.identities[0], session)
@@ -42,6 +46,7 @@ def run_inproc(
     }
     wall0, cpu0 = time.perf_counter(), time.process_time()
     tick = 0
+    next_report = tick_every if on_tick is not None else -1
     try:
         while True:
             out = master.step(tick)
@@ -71,6 +76,10 @@ def run_inproc(
                             node.receive(msg, tick)
             stats[master.identities[0]].steps += 1
             tick += 1
+            if tick == next_report:
+                assert on_tick is not None
+                on_tick(tick)
+                next_report += tick_every
             for s in stats.values():
                 s.ticks = tick
             if stop:
