@@ -61,6 +61,7 @@ from pathlib import Path
 from typing import IO
 
 from bench import scenarios
+from bench.metrics import ShiftMetrics
 from bench.run import RunError, RunResult, RunSpec, TcuLaunch, Transport, run_one
 from dbc import database
 from dbc.cli_common import Clock
@@ -108,65 +109,8 @@ class InvalidRunError(BenchRunError):
     """The run ran but its verdict is invalid (raised only with ``check=True``)."""
 
 
-@dataclass(frozen=True)
-class Shift:
-    """One shift's figures, as ``metrics.json`` has them (docs/metrics.schema.json).
-
-    Times in ms (``None`` where the shift did not reach the mark), jerk in m/s³ (the
-    signed value of largest magnitude), friction work in J.
-    """
-
-    from_gear: int
-    to_gear: int
-    completed: bool
-    abort: str | None
-    t0_t1_ms: int | None
-    t1_t2_ms: int | None
-    t2_t3_ms: int | None
-    t3_t4_ms: int | None
-    engage_ms: int | None
-    total_ms: int | None
-    #: over t0..t4 and the settle window after it
-    max_jerk: float
-    #: over t0..t4 only
-    max_jerk_shift: float
-    settle_ms: int
-    friction_work_j: float
-    friction_work_shift_j: float
-    max_jerk_by_phase: Mapping[str, float] = field(default_factory=dict)
-
-    @classmethod
-    def from_json(cls, item: Mapping[str, object]) -> Shift:
-        """From one entry of ``metrics.json``'s ``shifts``."""
-
-        def opt_int(key: str) -> int | None:
-            value = item[key]
-            return None if value is None else int(value)  # type: ignore[call-overload]
-
-        def number(key: str) -> float:
-            return float(item[key])  # type: ignore[arg-type]
-
-        abort = item["abort"]
-        phases = item.get("max_jerk_by_phase")
-        by_phase = phases if isinstance(phases, Mapping) else {}
-        return cls(
-            from_gear=int(item["from"]),  # type: ignore[call-overload]
-            to_gear=int(item["to"]),  # type: ignore[call-overload]
-            completed=bool(item["completed"]),
-            abort=None if abort is None else str(abort),
-            t0_t1_ms=opt_int("t0_t1_ms"),
-            t1_t2_ms=opt_int("t1_t2_ms"),
-            t2_t3_ms=opt_int("t2_t3_ms"),
-            t3_t4_ms=opt_int("t3_t4_ms"),
-            engage_ms=opt_int("engage_ms"),
-            total_ms=opt_int("total_ms"),
-            max_jerk=number("max_jerk"),
-            max_jerk_shift=number("max_jerk_shift"),
-            settle_ms=int(item["settle_ms"]),  # type: ignore[call-overload]
-            friction_work_j=number("friction_work_j"),
-            friction_work_shift_j=number("friction_work_shift_j"),
-            max_jerk_by_phase={str(k): float(v) for k, v in by_phase.items()},
-        )
+#: one shift's figures, as ``metrics.json`` has them (docs/metrics.schema.json)
+Shift = ShiftMetrics
 
 
 @dataclass(frozen=True)

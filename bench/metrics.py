@@ -42,7 +42,7 @@ Pure functions on arrays and records; the recorder and the report call them.
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -304,6 +304,39 @@ class ShiftMetrics:
     #: (:data:`JERK_PHASES`) and the settle window (``settle``), m/s^3: where
     #: :attr:`max_jerk` comes from
     max_jerk_by_phase: dict[str, float]
+
+    @classmethod
+    def from_json(cls, item: Mapping[str, object]) -> ShiftMetrics:
+        """From one entry of ``metrics.json``'s ``shifts``."""
+
+        def opt_int(key: str) -> int | None:
+            value = item[key]
+            return None if value is None else int(value)  # type: ignore[call-overload]
+
+        def number(key: str) -> float:
+            return float(item[key])  # type: ignore[arg-type]
+
+        abort = item["abort"]
+        phases = item.get("max_jerk_by_phase")
+        by_phase = phases if isinstance(phases, Mapping) else {}
+        return cls(
+            from_gear=int(item["from"]),  # type: ignore[call-overload]
+            to_gear=int(item["to"]),  # type: ignore[call-overload]
+            completed=bool(item["completed"]),
+            abort=None if abort is None else str(abort),
+            t0_t1_ms=opt_int("t0_t1_ms"),
+            t1_t2_ms=opt_int("t1_t2_ms"),
+            t2_t3_ms=opt_int("t2_t3_ms"),
+            t3_t4_ms=opt_int("t3_t4_ms"),
+            engage_ms=opt_int("engage_ms"),
+            total_ms=opt_int("total_ms"),
+            max_jerk=number("max_jerk"),
+            max_jerk_shift=number("max_jerk_shift"),
+            settle_ms=int(item["settle_ms"]),  # type: ignore[call-overload]
+            friction_work_j=number("friction_work_j"),
+            friction_work_shift_j=number("friction_work_shift_j"),
+            max_jerk_by_phase={str(k): float(v) for k, v in by_phase.items()},
+        )
 
     def as_json(self) -> dict[str, object]:
         """The contract's field names (``from``/``to``, not Python's)."""

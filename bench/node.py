@@ -25,6 +25,7 @@ from dbc.database import CRC_SIGNAL, Contract, E2EProfile
 from dbc.e2e import data_id_bytes, message_crc
 from dbc.enums import (
     DisengageRequest,
+    DriveMode,
     InhibitRequest,
     LoadMotorMode,
     LockupDisableRequest,
@@ -33,6 +34,33 @@ from dbc.enums import (
 from dbc.runtime import CanNode
 
 CONSUMES = ("ETC2", "TCU_STAT", "EMT_SENS2", "LMC_STAT")
+
+
+def bench_ctrl_signals(
+    run_state: RunState, mode: DriveMode, pedal_pct: float, demand_nm: float
+) -> dict[str, float]:
+    """BENCH_CTRL's physical signals: run state, drive mode, pedal, driver demand (Nm)."""
+    return {
+        "BenchRunState": run_state,
+        "DriveModeReq": mode,
+        "PedalPosition": pedal_pct,
+        "DriverTorqueDemand": demand_nm,
+    }
+
+
+def tc1_signals(gear: int, disengage: bool) -> dict[str, float]:
+    """TC1's physical signals: the requested gear, no shift inhibit, the driveline
+    disengaged on request, the torque-converter and reverse requests "don't care"."""
+    return {
+        "TransGearShiftInhibitRequest": InhibitRequest.INHIBIT_DISABLED,
+        "TransTorqueConverterLockupDisableReq": LockupDisableRequest.DONT_CARE,
+        "DisengageDrivelineRequest": DisengageRequest.DISENGAGE
+        if disengage
+        else DisengageRequest.ALLOW_ENGAGEMENT,
+        "TransReverseGearShiftInhibitRequest": InhibitRequest.DONT_CARE,
+        "RequestedPercentClutchSlip": 0.0,
+        "TransRequestedGear": gear,
+    }
 
 
 class BenchNode(CanNode):
@@ -167,28 +195,10 @@ class BenchNode(CanNode):
     def _frame(self, name: str, c: BenchCommand) -> can.Message:
         if name == "BENCH_CTRL":
             return self.pack(
-                name,
-                {
-                    "BenchRunState": c.run_state,
-                    "DriveModeReq": c.drive_mode,
-                    "PedalPosition": c.pedal_pct,
-                    "DriverTorqueDemand": c.driver_torque_nm,
-                },
+                name, bench_ctrl_signals(c.run_state, c.drive_mode, c.pedal_pct, c.driver_torque_nm)
             )
         if name == "TC1":
-            return self.pack(
-                name,
-                {
-                    "TransGearShiftInhibitRequest": InhibitRequest.INHIBIT_DISABLED,
-                    "TransTorqueConverterLockupDisableReq": LockupDisableRequest.DONT_CARE,
-                    "DisengageDrivelineRequest": DisengageRequest.DISENGAGE
-                    if c.disengage
-                    else DisengageRequest.ALLOW_ENGAGEMENT,
-                    "TransReverseGearShiftInhibitRequest": InhibitRequest.DONT_CARE,
-                    "RequestedPercentClutchSlip": 0.0,
-                    "TransRequestedGear": c.requested_gear,
-                },
-            )
+            return self.pack(name, tc1_signals(c.requested_gear, c.disengage))
         if name == "LMC_CMD":
             return self.pack(
                 name,

@@ -28,14 +28,13 @@ from dataclasses import dataclass, replace
 
 import can
 
+from bench.node import bench_ctrl_signals, tc1_signals
 from dbc import database
+from dbc.cli_common import add_bus_location_arguments, bus_options
 from dbc.codec import Packer
 from dbc.database import Contract
 from dbc.enums import (
-    DisengageRequest,
     DriveMode,
-    InhibitRequest,
-    LockupDisableRequest,
     RunState,
 )
 from dbc.errors import BusLayerError
@@ -79,23 +78,9 @@ class Command:
     def signals(self, name: str) -> dict[str, float]:
         """The physical signal values of ``name`` (``BENCH_CTRL`` or ``TC1``)."""
         if name == "BENCH_CTRL":
-            return {
-                "BenchRunState": self.run_state,
-                "DriveModeReq": self.mode,
-                "PedalPosition": self.pedal_pct,
-                "DriverTorqueDemand": self.demand_nm,
-            }
+            return bench_ctrl_signals(self.run_state, self.mode, self.pedal_pct, self.demand_nm)
         if name == "TC1":
-            return {
-                "TransGearShiftInhibitRequest": InhibitRequest.INHIBIT_DISABLED,
-                "TransTorqueConverterLockupDisableReq": LockupDisableRequest.DONT_CARE,
-                "DisengageDrivelineRequest": DisengageRequest.DISENGAGE
-                if self.disengage
-                else DisengageRequest.ALLOW_ENGAGEMENT,
-                "TransReverseGearShiftInhibitRequest": InhibitRequest.DONT_CARE,
-                "RequestedPercentClutchSlip": 0.0,
-                "TransRequestedGear": self.gear,
-            }
+            return tc1_signals(self.gear, self.disengage)
         raise KeyError(f"bench send does not send {name}")
 
 
@@ -267,18 +252,7 @@ def _number(text: str) -> float:
 
 
 def _add_common(parser: argparse.ArgumentParser) -> None:
-    bus = parser.add_argument_group("bus (as tcu and plant-node take it)")
-    bus.add_argument(
-        "--interface",
-        help="python-can interface: udp_multicast (alias udp; default), socketcan (alias "
-        "vcan), virtual, pcan, kvaser, vector, ...; else python-can's CAN_INTERFACE / ~/.canrc",
-    )
-    bus.add_argument(
-        "--channel",
-        help="channel: multicast group for udp (default 239.74.163.2), vcan0/can0 for socketcan",
-    )
-    bus.add_argument("--port", type=int, help="udp_multicast port (default 43113)")
-    bus.add_argument("--bitrate", type=int, help="bit rate of a real CAN card (bit/s)")
+    add_bus_location_arguments(parser, "bus (as tcu and plant-node take it)")
     parser.add_argument(
         "--mode",
         choices=list(MODES),
@@ -371,14 +345,9 @@ def _run(args: argparse.Namespace, *, prog: str, wait_for_gear: bool) -> int:
     except ValueError as exc:
         _say(f"{prog}: {exc}")
         return 2
-    options: dict[str, int] = {}
-    if args.port is not None:
-        options["port"] = args.port
-    if args.bitrate is not None:
-        options["bitrate"] = args.bitrate
     stop = StopFlag().install()
     try:
-        config = resolve(args.interface, args.channel, options)
+        config = resolve(args.interface, args.channel, bus_options(args))
         bus = open_bus(config)
     except BusLayerError as exc:
         stop.restore()

@@ -16,10 +16,15 @@ class Clock(enum.StrEnum):
 CLOCKS = tuple(c.value for c in Clock)
 
 
-def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--interface``, ``--channel``, ``--port``, ``--bitrate``, ``--clock``, the
-    lockstep time-outs, ``--session`` and ``--stats-file``."""
-    group = parser.add_argument_group("bus")
+def add_bus_location_arguments(
+    parser: argparse.ArgumentParser, title: str = "bus"
+) -> argparse._ArgumentGroup:
+    """``--interface``, ``--channel``, ``--port`` and ``--bitrate``: where the bus is
+    (read by :func:`bus_options` and :func:`dbc.transport.resolve`).
+
+    :returns: the argument group, for callers that add more to it.
+    """
+    group = parser.add_argument_group(title)
     group.add_argument(
         "--interface",
         help="python-can interface: udp_multicast (alias udp; default), socketcan (alias vcan), "
@@ -31,6 +36,13 @@ def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     )
     group.add_argument("--port", type=int, help="udp_multicast port (default 43113)")
     group.add_argument("--bitrate", type=int, help="bit rate of a real CAN card (bit/s)")
+    return group
+
+
+def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
+    """The bus (:func:`add_bus_location_arguments`), ``--clock``, the lockstep
+    time-outs, ``--session`` and ``--stats-file``: what a node process takes."""
+    group = add_bus_location_arguments(parser)
     group.add_argument(
         "--clock",
         choices=CLOCKS,
