@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,6 +13,7 @@ from bench.metrics import (
     ShiftMarks,
     ShiftMetrics,
     TrackingMetrics,
+    VehicleEstimate,
     jerk,
     settle_end_ms,
     shift_marks,
@@ -19,11 +21,13 @@ from bench.metrics import (
     tracking_metrics,
 )
 from dbc.database import Contract
+from dbc.enums import MassEstimateState
 
 DAQ_RATE_HZ = 1000.0  # DAQ cycle time 1 ms (DBC)
 #: messages a run's analysis and plots read from the log
 ANALYSIS_MESSAGES = (
     "TCU_STAT",
+    "TCU_VEH",
     "DAQ",
     "EEC1",
     "MG1_STAT",
@@ -104,23 +108,66 @@ def phase_records(log: RunLog) -> list[PhaseRecord]:
     ]
 
 
-def shifts(log: RunLog, contract: Contract, trace: DaqTrace | None = None) -> list[ShiftMetrics]:
-    """Metrics of every shift in the log (each settle window ends at the next t0)."""
+def shifts(
+    log: RunLog,
+    contract: Contract,
+    trace: DaqTrace | None = None,
+    truth: tuple[float, float] | None = None,
+) -> list[ShiftMetrics]:
+    """Metrics of every shift in the log (each settle window ends at the next t0).
+
+    :param truth: the plant's mass (kg) and grade (deg), for the error of the TCU's
+        estimate at each t0 (``None``: no estimate figures).
+    """
     trace = trace or daq_trace(log)
     names = fail_reason_names(contract)
     marks = shift_marks(phase_records(log))
     return [
-        shift_metrics(
-            m,
-            trace.t_s,
-            trace.jerk_m_s3,
-            trace.clutch_torque_nm,
-            trace.slip_rpm,
-            names,
-            next_t0_ms=next_t0,
+        dataclasses.replace(
+            shift_metrics(
+                m,
+                trace.t_s,
+                trace.jerk_m_s3,
+                trace.clutch_torque_nm,
+                trace.slip_rpm,
+                names,
+                next_t0_ms=next_t0,
+            ),
+            vehicle_estimate=vehicle_estimate_at(log, m, truth) if truth else None,
         )
         for m, next_t0 in zip(marks, next_starts(marks), strict=True)
     ]
+
+
+def vehicle_estimate_at(
+    log: RunLog, marks: ShiftMarks, truth: tuple[float, float]
+) -> VehicleEstimate | None:
+    """The TCU's estimate at a shift's t0: the first TCU_VEH frame in [t0, end] (the
+    estimator is held from t0 through the shift, so it carries the value the shift
+    used), else the last one before t0; ``None`` if the log holds none.
+
+    :param truth: the plant's mass (kg) and grade (deg).
+    """
+    veh = log.series.get("TCU_VEH")
+    if veh is None or len(veh) == 0:
+        return None
+    t_ms = veh.t_s * 1e3
+    inside = np.flatnonzero((t_ms >= marks.t0 - 0.5) & (t_ms <= marks.end + 0.5))
+    before = np.flatnonzero(t_ms < marks.t0 - 0.5)
+    if inside.size:
+        i = int(inside[0])
+    elif before.size:
+        i = int(before[-1])
+    else:
+        return None
+    return VehicleEstimate(
+        mass_kg=float(veh["EstVehicleMass"][i]),
+        grade_deg=float(veh["EstRoadGrade"][i]),
+        mass_std_kg=float(veh["EstMassStd"][i]),
+        converged=int(veh["EstState"][i]) == MassEstimateState.CONVERGED,
+        true_mass_kg=truth[0],
+        true_grade_deg=truth[1],
+    )
 
 
 def next_starts(marks: list[ShiftMarks]) -> list[int | None]:

@@ -3,9 +3,11 @@
 A thin layer over :func:`bench.run.run_one` (what ``bench run`` does for one scenario
 and one strategy): the same run, the same log, the same figures as ``metrics.json``,
 returned as frozen dataclasses instead of written to a file. Settings are those of
-``bench run --set`` (``mass_kg``, ``grade_deg``, ``actuator_scale``,
-``shift_noise_std_n``, ``seed``, ``torque_demand_nm``, ``timeout_s``), checked against
-the same table before anything starts.
+``bench run --set``: any key of the scenario's file (``mass_kg``, ``grade_deg``,
+``actuator_scale``, ``shift_noise_std_n``, ``seed``, ``torque_demand_nm``,
+``timeout_s``, ``start_gear``, ``target_gear``, ``speed_kmh``, ...;
+:func:`bench.scenarios.keys`), checked against the same table before anything starts.
+``run(scenario_file="my.toml")`` runs a scenario file in place of a built-in.
 
 Errors are one hierarchy, each with a one-line message:
 
@@ -50,6 +52,7 @@ already on the bus (:func:`start_nodes` starts a pair there).
 
 from __future__ import annotations
 
+import dataclasses
 import subprocess
 import sys
 import tempfile
@@ -63,6 +66,7 @@ from typing import IO
 from bench import scenarios
 from bench.metrics import ShiftMetrics
 from bench.run import RunError, RunResult, RunSpec, TcuLaunch, Transport, run_one
+from bench.scenarios import ScenarioSpec
 from dbc import database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
@@ -134,8 +138,8 @@ class RunFigures:
     e2e_errors: int
     timeouts: int
     deadline_misses: int
-    #: the run's BLF log (every frame), for ``can.LogReader``
-    log: Path
+    #: the run's BLF log (every frame), for ``can.LogReader``; ``None`` with ``keep_log=False``
+    log: Path | None
     result: RunResult = field(repr=False, compare=False)
 
     @property
@@ -169,7 +173,7 @@ class RunFigures:
             e2e_errors=result.e2e_errors,
             timeouts=result.timeouts,
             deadline_misses=result.deadline_misses,
-            log=out_dir / result.log,
+            log=out_dir / result.log if result.log else None,
             result=result,
         )
 
@@ -179,8 +183,24 @@ def scenario_names() -> tuple[str, ...]:
     return tuple(scenarios.SCENARIOS)
 
 
+def _scenario_spec(scenario: str | None, scenario_file: str | Path | None) -> ScenarioSpec:
+    """The scenario a :func:`run` names: a built-in or a file, exactly one of them."""
+    if (scenario is None) == (scenario_file is None):
+        raise SettingsError("give a scenario or a scenario_file (one of them)")
+    if scenario is not None and scenario not in scenarios.SCENARIOS:
+        raise SettingsError(
+            f"unknown scenario {scenario!r}; valid: {', '.join(scenarios.SCENARIOS)}"
+        )
+    try:
+        if scenario is not None:
+            return scenarios.SCENARIOS[scenario]
+        return scenarios.load(Path(str(scenario_file)))
+    except ValueError as exc:  # ScenarioFileError is a SettingError, a ValueError
+        raise SettingsError(str(exc)) from None
+
+
 def _spec(
-    scenario: str,
+    scenario: ScenarioSpec,
     strategy: str,
     settings: Mapping[str, SettingValue] | None,
     out_dir: Path,
@@ -193,10 +213,6 @@ def _spec(
     predictor: str | None,
     miss_budget: int,
 ) -> RunSpec:
-    if scenario not in scenarios.SCENARIOS:
-        raise SettingsError(
-            f"unknown scenario {scenario!r}; valid: {', '.join(scenarios.SCENARIOS)}"
-        )
     if strategy not in STRATEGY_NAMES:
         raise SettingsError(f"unknown strategy {strategy!r}; valid: {', '.join(STRATEGY_NAMES)}")
     items = [f"{key}={_text(value)}" for key, value in (settings or {}).items()]
@@ -207,7 +223,7 @@ def _spec(
         if session is not None:
             chosen_session = parse_session(str(session), database.load())
         return RunSpec(
-            scenario_name=scenario,
+            scenario_name=scenario.name,
             scenario=built,
             tcu=TcuLaunch(strategy, predictor=predictor),
             out_dir=out_dir,
@@ -231,10 +247,11 @@ def _text(value: SettingValue) -> str:
 
 
 def run(
-    scenario: str,
+    scenario: str | None = None,
     strategy: str = "imsr",
     settings: Mapping[str, SettingValue] | None = None,
     *,
+    scenario_file: str | Path | None = None,
     out_dir: str | Path | None = None,
     transport: str = "inproc",
     clock: str = "lockstep",
@@ -245,12 +262,16 @@ def run(
     predictor: str | None = None,
     miss_budget: int = 0,
     check: bool = False,
+    keep_log: bool = True,
 ) -> RunFigures:
-    """Run one built-in scenario with one strategy, as ``bench run`` does.
+    """Run one scenario with one strategy, as ``bench run`` does.
 
     :param scenario: a built-in scenario (:func:`scenario_names`), e.g. ``"sim1"``.
     :param strategy: ``none``, ``pid`` or ``imsr``.
-    :param settings: ``bench run --set`` values by key, e.g. ``{"mass_kg": 9200}``.
+    :param settings: ``bench run --set`` values by key, e.g. ``{"mass_kg": 9200}``: any
+        key of the scenario (:func:`bench.scenarios.keys`; a drive mode as its name).
+    :param scenario_file: a scenario file (TOML, docs/design.md section 7) in place of
+        ``scenario``; exactly one of the two.
     :param out_dir: where the log goes (``logs/<scenario>-<strategy>.blf``); default a
         new temporary folder (kept: :attr:`RunFigures.log` points into it).
     :param transport: ``inproc`` (default), ``udp`` or ``socketcan``.
@@ -262,12 +283,19 @@ def run(
     :param predictor: imsr's predictor file (default the shipped one).
     :param miss_budget: realtime deadline misses a valid run may have.
     :param check: raise :class:`InvalidRunError` when the verdict is invalid.
+    :param keep_log: write the run's BLF (default); ``False``: the metrics come from the
+        frames in memory, the same figures, nothing written under ``logs/``
+        (:attr:`RunFigures.log` is then ``None``; a sweep's rows).
     :raises SettingsError: before anything starts or is written.
     :raises BenchRunError: the run could not be carried out.
     """
     folder = Path(out_dir) if out_dir is not None else Path(tempfile.mkdtemp(prefix="bench-api-"))
-    spec = _spec(scenario, strategy, settings, folder, transport, clock, channel, port,
-                 attach, session, predictor, miss_budget)
+    chosen = _scenario_spec(scenario, scenario_file)
+    spec = dataclasses.replace(
+        _spec(chosen, strategy, settings, folder, transport, clock, channel, port,
+              attach, session, predictor, miss_budget),
+        keep_log=keep_log,
+    )
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

@@ -22,14 +22,17 @@ from bench.run import (
     Transport,
     bus_config,
     choose_endpoint,
+    daq_bus_config,
     probe_bus,
     run_one,
 )
+from bench.sweep import cli as sweep_cli
 from bench.tuning import eso, pid
 from dbc import busload, database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
 from dbc.runtime import StopFlag, parse_session, session_from_env
+from tcu.predictor import parse_scheduled_points
 from tcu.strategies.registry import STRATEGY_NAMES
 
 #: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
@@ -52,10 +55,21 @@ def _cmd_busload(args: argparse.Namespace) -> int:
             )
             return 2
     print(busload.format_table(busload.worst_case_load(contract.db)))
-    if args.log is not None:
+    worst = busload.worst_case_by_channel(contract.db)
+    if args.log is None:
         print()
-        measured = busload.measured_load_from_log(args.log)
+        print(busload.format_channels(worst))
+        return 0
+    loads = busload.measured_loads_from_log(args.log)
+    sim_pgns = [contract.message(name).pgn for name in busload.SIM_MESSAGES]
+    bare = busload.measured_loads_from_log(args.log, exclude_pgns=sim_pgns)
+    for channel, measured in loads.items():
+        print()
+        if len(loads) > 1:
+            print(f"channel {channel} ({'control' if channel == 0 else 'DAQ'})")
         print(busload.format_table(measured=measured, db=contract.db))
+    print()
+    print(busload.format_channels(worst, loads, bare))
     return 0
 
 
@@ -71,8 +85,9 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
 
     :raises ValueError, RunError: one line naming what is wrong.
     """
-    overrides = scenarios.parse_sets(args.set)  # typed, against the settings' ranges
-    names = scenarios.expand(args.scenario or ["bench"])
+    overrides = scenarios.parse_sets(args.set)  # typed, against the keys' ranges
+    scheduled = parse_scheduled_points(args.gear_scheduled)
+    chosen = _scenarios(args.scenarios or [("name", "bench")])
     transport = Transport(args.transport)
     channel, port = choose_endpoint(transport, args.channel, args.port, args.attach)
     contract = database.load()
@@ -80,11 +95,13 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
         session: int | None = parse_session(args.session, contract)
     else:
         session = session_from_env(contract)
-    return [
+    specs = [
         RunSpec(
             scenario_name=name,
-            scenario=scenarios.build(name, overrides),
-            tcu=TcuLaunch(strategy, predictor=args.predictor if strategy == "imsr" else None),
+            # a scenario is a state machine: one of its own for each run
+            scenario=scenarios.build(spec, overrides),
+            tcu=TcuLaunch(strategy, predictor=args.predictor if strategy == "imsr" else None,
+                          gear_scheduled=scheduled if strategy == "imsr" else ()),
             out_dir=out,
             transport=transport,
             clock=Clock(args.clock),
@@ -96,10 +113,38 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
             join_timeout_s=args.join_timeout,
             miss_budget=args.miss_budget,
             session=session,
+            daq_channel=args.daq_channel,
+            daq_port=args.daq_port,
         )
-        for name in names
+        for name, spec in chosen.items()
         for strategy in _strategies(args.strategy)
     ]
+    daq_bus_config(specs[0])  # the same bus as the control bus, or its port: refused here
+    return specs
+
+
+def _scenarios(refs: list[tuple[str, str]]) -> dict[str, scenarios.ScenarioSpec]:
+    """The ``--scenario NAME`` (composites expanded) and ``--scenario-file F`` of a
+    ``bench run``, by the name their logs take, in the order given, each once.
+
+    :raises ValueError: an unknown name, a broken file, two different scenarios of one
+        name (their logs would overwrite each other).
+    """
+    out: dict[str, scenarios.ScenarioSpec] = {}
+    for kind, ref in refs:
+        if kind == "name":
+            specs = [scenarios.SCENARIOS[name] for name in scenarios.expand([ref])]
+        else:
+            specs = [scenarios.load(Path(ref))]
+        for spec in specs:
+            same = out.get(spec.name)
+            if same is not None and (same.sha256, same.values) != (spec.sha256, spec.values):
+                raise ValueError(
+                    f"two scenarios are named {spec.name} ({same.source} and {spec.source}); "
+                    "give one file another name (its name key or its file name)"
+                )
+            out.setdefault(spec.name, spec)
+    return out
 
 
 def _output_folder(out: str | None) -> Path:
@@ -134,7 +179,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         except BusLayerError as exc:
             print(f"bench run: {exc}", file=sys.stderr)
             return 1
-        print(f"bench run: bus {bus_config(specs[0]).describe()}", file=sys.stderr)
+        daq = daq_bus_config(specs[0])
+        daq_text = f", DAQ channel {daq.describe()}" if daq is not None else ""
+        print(f"bench run: bus {bus_config(specs[0]).describe()}{daq_text}", file=sys.stderr)
     try:
         out = _output_folder(args.out)
     except OutputError as exc:
@@ -213,9 +260,20 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--scenario",
         action="append",
+        dest="scenarios",
+        type=lambda name: ("name", name),
         metavar="NAME",
         help=f"scenario (repeatable): {', '.join([*scenarios.SCENARIOS, *scenarios.COMPOSITES])}"
         " (default: bench)",
+    )
+    run.add_argument(
+        "--scenario-file",
+        action="append",
+        dest="scenarios",
+        type=lambda path: ("file", path),
+        metavar="FILE",
+        help="a scenario as a TOML file (repeatable, mixed with --scenario in the order "
+        "given; the shipped ones are in bench/scenario_data/, docs/design.md section 7)",
     )
     run.add_argument(
         "--strategy",
@@ -240,6 +298,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--port",
         type=int,
         help="udp_multicast port (default: a free one per bench run; with --attach 43113)",
+    )
+    run.add_argument(
+        "--daq-channel",
+        metavar="CH",
+        help="put the plant's DAQ stream on a second bus of the same transport (a udp "
+        "multicast group, or e.g. vcan1 beside vcan0), recorded into the run's log as "
+        "channel 1 (BLF channel 2); lockstep stays on the control bus (default: one bus)",
+    )
+    run.add_argument(
+        "--daq-port",
+        type=int,
+        metavar="P",
+        help="udp_multicast port of the DAQ channel (default: the control port + 1)",
     )
     run.add_argument(
         "--attach",
@@ -267,8 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="scenario setting (repeatable): mass_kg, grade_deg, actuator_scale, "
-        "shift_noise_std_n, seed, torque_demand_nm, timeout_s",
+        help="scenario setting (repeatable), any key of a scenario file: "
+        f"{', '.join(scenarios.scenario_file.namespace())} (each scenario's schedule has "
+        "its own: a key one of them lacks is refused)",
     )
     run.add_argument(
         "--lockstep-timeout",
@@ -297,6 +369,16 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="imsr's subspace predictor file (default: the shipped "
         "tcu/data/spc_predictor.npz; make one with bench identify --out FILE)",
+    )
+    run.add_argument(
+        "--gear-scheduled",
+        nargs="?",
+        const="slip,locked",
+        default=None,
+        metavar="POINTS",
+        help="imsr: the torque MPC uses the predictors of the gear the driveline is in for "
+        "these operating points (default slip,locked; tcu --gear-scheduled); without the "
+        "option: 5th gear's in every gear (docs/imsr.md)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(
@@ -353,6 +435,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ident.set_defaults(delegate=identify.main)
     send.add_parsers(sub)  # bench send, bench shift GEAR (bench/send.py)
+    sweep_cli.add_parser(sub)  # bench sweep (bench/sweep/cli.py)
     return parser
 
 

@@ -111,7 +111,9 @@ def export_log(
     channel: str = "can0",
 ) -> list[Path]:
     """Write ``source`` (any python-can log) as each of ``formats`` (``.log``,
-    ``.asc``) beside it.
+    ``.asc``) beside it. A frame of channel ``n`` (``--daq-channel``: 0 control, 1
+    DAQ) is ``can<n>`` in candump and channel ``n + 1`` in ASC; ``channel`` names
+    the frames of a log without channel numbers.
 
     :raises ValueError: an unknown format.
     :raises OSError: the source cannot be read or a target written.
@@ -131,7 +133,7 @@ def export_log(
                 is_extended_id=msg.is_extended_id,
                 dlc=msg.dlc,
                 data=msg.data,
-                channel=channel,
+                channel=f"can{msg.channel}" if isinstance(msg.channel, int) else channel,
                 is_rx=msg.is_rx,
                 check=False,
             )
@@ -192,7 +194,9 @@ def export_mf4(source: Path, target: Path) -> Path:
     for i, msg in enumerate(frames):
         data = bytes(msg.data)[:8]
         record = records[i]
-        record["CAN_DataFrame.BusChannel"] = MF4_BUS_CHANNEL
+        # the control bus CAN1, a DAQ channel (--daq-channel, log channel 1) CAN2
+        bus_offset = msg.channel if isinstance(msg.channel, int) else 0
+        record["CAN_DataFrame.BusChannel"] = MF4_BUS_CHANNEL + bus_offset
         record["CAN_DataFrame.ID"] = msg.arbitration_id
         record["CAN_DataFrame.IDE"] = int(msg.is_extended_id)
         record["CAN_DataFrame.DLC"] = msg.dlc

@@ -4,6 +4,10 @@ Frames are matched to DBC messages by PGN (whatever the sender address),
 checked with the same parser as the nodes (E2E, DLC, ranges) and decoded;
 what fails is counted, never used. The result holds, per message, the
 timestamps and one array per signal.
+
+The frames come from a log file (:func:`read_frames`) or from the recorder's
+memory (:meth:`bench.recorder.Recorder.frame_table`, the frames it wrote or would
+have written): one :class:`~dbc.codec_batch.FrameTable`, one reader.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import can
 import numpy as np
 
 from dbc.codec import Parser
+from dbc.codec_batch import FrameTable, parse_table
 from dbc.database import Contract
 
 
@@ -36,9 +41,9 @@ class Series:
 
 @dataclass
 class RunLog:
-    """A decoded run log."""
+    """A decoded run log (``path``: ``None`` for frames read from memory)."""
 
-    path: Path
+    path: Path | None
     series: dict[str, Series]
     frames: int
     rejected: dict[str, int] = field(default_factory=dict)
@@ -60,43 +65,42 @@ def iter_log(path: Path) -> Iterator[can.Message]:
         reader.stop()
 
 
-def read_log(path: Path, contract: Contract, messages: Collection[str]) -> RunLog:
-    """Decode ``messages`` from the log at ``path``; times in s from the log's start
-    (the whole second of its first frame: the recorder's wall-clock origin), to the
-    microsecond.
+def read_frames(path: Path) -> FrameTable:
+    """Every frame of the log at ``path``, as columns.
 
     :raises OSError: if the file cannot be read.
     """
+    return FrameTable.from_messages(iter_log(path))
+
+
+def read_log(
+    source: Path | FrameTable, contract: Contract, messages: Collection[str], *, fast: bool = True
+) -> RunLog:
+    """Decode ``messages`` from the log at ``source``, or from its frames (the
+    recorder's, :meth:`bench.recorder.Recorder.frame_table`: the same reader for a
+    log on disk and for one kept in memory); times in s from the log's start (the
+    whole second of its first frame: the recorder's wall-clock origin), to the
+    microsecond.
+
+    :param fast: decode with :func:`dbc.codec_batch.parse_table`'s numpy path;
+        ``False``: the parser frame by frame (the same result).
+    :raises OSError: if the file cannot be read.
+    """
+    table = source if isinstance(source, FrameTable) else read_frames(source)
     # every sender is allowed: the log holds the whole bus, spoofed frames included
     allowed = {name: list(contract.node_address) for name in messages}
     parser = Parser(contract, messages, allowed_senders=allowed)
-    times: dict[str, list[float]] = {name: [] for name in messages}
-    values: dict[str, dict[str, list[float]]] = {
-        name: {s.name: [] for s in contract.message(name).message.signals} for name in messages
-    }
-    frames = 0
-    origin: float | None = None
-    for msg in iter_log(path):
-        frames += 1
-        if origin is None:
-            origin = math.floor(msg.timestamp)
-        t_s = round((msg.timestamp - origin) * 1e6) / 1e6
-        decoded = parser.parse(msg, round(t_s * 1000))
-        if decoded is None:
-            continue
-        times[decoded.name].append(t_s)
-        columns = values[decoded.name]
-        for signal, value in decoded.signals.items():
-            columns[signal].append(value)
+    stamps = table.timestamp_s
+    origin = math.floor(stamps[0]) if stamps.size else 0.0
+    t_s = np.round((stamps - origin) * 1e6) / 1e6  # round() half to even, as Python's
+    now_ms = np.round(t_s * 1000).astype(np.int64)
+    accepted = parse_table(parser, table, now_ms, fast=fast)
     rejected: dict[str, int] = {}
     for (name, reason), count in parser.rejections.items():
         key = f"{name}:{reason.value}"
         rejected[key] = rejected.get(key, 0) + count
     series = {
-        name: Series(
-            np.asarray(times[name], dtype=float),
-            {s: np.asarray(v, dtype=float) for s, v in values[name].items()},
-        )
-        for name in messages
+        name: Series(t_s[accepted[name].rows], dict(accepted[name].signals)) for name in messages
     }
-    return RunLog(path, series, frames, rejected)
+    path = source if isinstance(source, Path) else None
+    return RunLog(path, series, len(table), rejected)

@@ -46,7 +46,6 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import signal
 
 from dbc.enums import FailReason, Phase
 
@@ -75,6 +74,10 @@ def filtered_acceleration(accel: np.ndarray, sample_rate_hz: float) -> np.ndarra
 
     :raises ValueError: if the record is too short for the filter's padding.
     """
+    # imported here: scipy.signal costs about 1 s of start-up (it imports scipy.stats),
+    # which the commands that compute no jerk (bench --help, send, report) need not pay
+    from scipy import signal
+
     b, a = signal.butter(JERK_FILTER_ORDER, JERK_FILTER_HZ, fs=sample_rate_hz)
     return np.asarray(signal.filtfilt(b, a, accel))
 
@@ -276,6 +279,56 @@ def settle_end_ms(marks: ShiftMarks, next_t0_ms: int | None, daq_t_s: np.ndarray
 
 
 @dataclass(frozen=True)
+class VehicleEstimate:
+    """The TCU's mass and grade estimate a shift started with (TCU_VEH, held from t0
+    through the shift) and its error against the run's truth (the scenario's
+    settings: the plant's mass and grade)."""
+
+    mass_kg: float
+    grade_deg: float
+    mass_std_kg: float
+    #: the TCU took it for its jerk bound (EstState Converged); else its nominal mass
+    converged: bool
+    true_mass_kg: float
+    true_grade_deg: float
+
+    @property
+    def mass_error_kg(self) -> float:
+        return self.mass_kg - self.true_mass_kg
+
+    @property
+    def grade_error_deg(self) -> float:
+        return self.grade_deg - self.true_grade_deg
+
+    @classmethod
+    def from_json(cls, item: Mapping[str, object]) -> VehicleEstimate:
+        def number(key: str) -> float:
+            return float(item[key])  # type: ignore[arg-type]
+
+        return cls(
+            mass_kg=number("mass_kg"),
+            grade_deg=number("grade_deg"),
+            mass_std_kg=number("mass_std_kg"),
+            converged=bool(item["converged"]),
+            true_mass_kg=number("mass_kg") - number("mass_error_kg"),
+            true_grade_deg=number("grade_deg") - number("grade_error_deg"),
+        )
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "mass_kg": round(self.mass_kg, 1),
+            "grade_deg": round(self.grade_deg, 3),
+            "mass_std_kg": round(self.mass_std_kg, 1),
+            "converged": self.converged,
+            "mass_error_kg": round(self.mass_error_kg, 1),
+            "mass_error_pct": round(100.0 * self.mass_error_kg / self.true_mass_kg, 2)
+            if self.true_mass_kg > 0
+            else None,
+            "grade_error_deg": round(self.grade_error_deg, 3),
+        }
+
+
+@dataclass(frozen=True)
 class ShiftMetrics:
     """The metrics of one shift, as written to ``metrics.json``."""
 
@@ -304,6 +357,9 @@ class ShiftMetrics:
     #: (:data:`JERK_PHASES`) and the settle window (``settle``), m/s^3: where
     #: :attr:`max_jerk` comes from
     max_jerk_by_phase: dict[str, float]
+    #: the TCU's mass and grade estimate at t0 and its error (``None``: the log holds
+    #: no TCU_VEH during the shift, or the run has no truth)
+    vehicle_estimate: VehicleEstimate | None = None
 
     @classmethod
     def from_json(cls, item: Mapping[str, object]) -> ShiftMetrics:
@@ -319,6 +375,7 @@ class ShiftMetrics:
         abort = item["abort"]
         phases = item.get("max_jerk_by_phase")
         by_phase = phases if isinstance(phases, Mapping) else {}
+        estimate = item.get("vehicle_estimate")
         return cls(
             from_gear=int(item["from"]),  # type: ignore[call-overload]
             to_gear=int(item["to"]),  # type: ignore[call-overload]
@@ -336,6 +393,9 @@ class ShiftMetrics:
             friction_work_j=number("friction_work_j"),
             friction_work_shift_j=number("friction_work_shift_j"),
             max_jerk_by_phase={str(k): float(v) for k, v in by_phase.items()},
+            vehicle_estimate=VehicleEstimate.from_json(estimate)
+            if isinstance(estimate, Mapping)
+            else None,
         )
 
     def as_json(self) -> dict[str, object]:
@@ -357,6 +417,9 @@ class ShiftMetrics:
             "completed": self.completed,
             "abort": self.abort,
             "max_jerk_by_phase": {k: round(v, 3) for k, v in self.max_jerk_by_phase.items()},
+            "vehicle_estimate": None
+            if self.vehicle_estimate is None
+            else self.vehicle_estimate.as_json(),
         }
 
 

@@ -4,7 +4,8 @@ The offline half of :mod:`tcu.predictor` (whose format, names and loader the TCU
 keeps): :func:`identify_records` identifies one predictor per operating point from the
 samples :mod:`bench.identify` rebuilds from the excitation experiment's bus logs and
 describes them (held-out fits, scaling, the experiment's metadata);
-:func:`save_predictors` writes the ``.npz`` file (metadata also as ``.json``).
+:func:`save_predictors` writes the ``.npz`` file (metadata also as ``.json``): one gear's
+(format 1), or with :func:`gears_meta` every gear's (format 2, gear-scheduled).
 """
 
 from __future__ import annotations
@@ -19,7 +20,13 @@ import numpy as np
 
 from tcu.imsr.spc import SubspacePredictor, fit_percent, identify, past_vector
 from tcu.imsr_params import TorqueMpcCalibration
-from tcu.predictor import FORMAT_VERSION, INPUT_NAMES, OPERATING_POINTS, OUTPUT_NAMES
+from tcu.predictor import (
+    FORMAT_GEARS,
+    FORMAT_SINGLE,
+    INPUT_NAMES,
+    OPERATING_POINTS,
+    OUTPUT_NAMES,
+)
 
 #: Of :data:`tcu.predictor.META_KEYS`, what the experiment tells :func:`identify_records`.
 INFO_KEYS = ("operating_points", "data_source", "command", "seed", "duration_s")
@@ -104,7 +111,7 @@ def identify_records(
         regimes[name] = round(rec.regime_ok, 3)
         preds[name] = identify(u, y, cal.past, cal.future, cal.ridge)  # all data for the file
     meta: dict[str, object] = {
-        "format": FORMAT_VERSION, "past": cal.past, "future": cal.future,
+        "format": FORMAT_SINGLE, "past": cal.past, "future": cal.future,
         "sample_time_s": cal.sample_ms * 1e-3, "ridge": cal.ridge,
         "inputs": list(INPUT_NAMES), "outputs": list(OUTPUT_NAMES),
         "input_scale": u_scale.tolist(), "output_scale": y_scale.tolist(),
@@ -118,13 +125,53 @@ def identify_records(
     return preds, meta
 
 
-def save_predictors(path: Path, preds: dict[str, SubspacePredictor],
+#: metadata that differs from gear to gear (kept per gear in a format-2 file)
+PER_GEAR_KEYS = ("fit_percent", "share_in_regime", "operating_points", "logs")
+
+
+def gears_meta(metas: Mapping[int, Mapping[str, object]], reference_gear: int
+               ) -> dict[str, object]:
+    """The metadata of a gear-scheduled file (format 2) from each gear's
+    (:func:`identify_records`): the common keys from the reference gear's,
+    :data:`PER_GEAR_KEYS` per gear (JSON keys: the gear as a string).
+
+    :param metas: gear -> its metadata.
+    :param reference_gear: the gear whose predictors serve gears the file lacks.
+    :raises ValueError: the reference gear is not among them, or the gears' horizons,
+        sample times, ridges or scales differ.
+    """
+    if reference_gear not in metas:
+        raise ValueError(f"reference gear {reference_gear} is not among {sorted(metas)}")
+    ref = metas[reference_gear]
+    common = ("past", "future", "sample_time_s", "ridge", "input_scale", "output_scale")
+    for gear, m in metas.items():
+        differ = [k for k in common if m[k] != ref[k]]
+        if differ:
+            raise ValueError(f"gear {gear}: {differ} differ from gear {reference_gear}'s")
+    out = {k: v for k, v in ref.items() if k not in PER_GEAR_KEYS}
+    out["format"] = FORMAT_GEARS
+    out["gears"] = sorted(metas)
+    out["reference_gear"] = reference_gear
+    for key in PER_GEAR_KEYS:
+        out[key] = {str(g): metas[g].get(key) for g in sorted(metas)}
+    return out
+
+
+def save_predictors(path: Path, preds: Mapping[str, SubspacePredictor] | Mapping[
+                        int, Mapping[str, SubspacePredictor]],
                     meta: dict[str, object]) -> None:
-    """Write predictors and metadata to one ``.npz`` (metadata also as ``.json``)."""
+    """Write predictors and metadata to one ``.npz`` (metadata also as ``.json``).
+
+    :param preds: operating point -> predictor (format 1), or gear -> those
+        (format 2, ``meta`` from :func:`gears_meta`).
+    """
     arrays = {}
-    for name, p in preds.items():
-        arrays[f"{name}_l_w"] = p.l_w
-        arrays[f"{name}_l_u"] = p.l_u
+    for key, value in preds.items():
+        pairs = value.items() if isinstance(value, Mapping) else [("", value)]
+        for name, p in pairs:
+            full = f"g{key}_{name}" if name else str(key)
+            arrays[f"{full}_l_w"] = p.l_w
+            arrays[f"{full}_l_u"] = p.l_u
     path.parent.mkdir(parents=True, exist_ok=True)
     np.savez(path, meta=np.array(json.dumps(meta)), **arrays)  # type: ignore[arg-type]
     path.with_suffix(".json").write_text(json.dumps(meta, indent=2) + "\n")

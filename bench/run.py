@@ -7,8 +7,10 @@ the bench takes part in lockstep from this process. Children never outlive
 the run (:class:`bench.processes.ChildSet`); a child that dies or goes silent
 ends the run with a one-line reason naming it.
 
-Every frame goes to ``DIR/logs/<scenario>-<strategy>.blf``; the metrics are
-computed from that log only, after the run (also after an interrupted one).
+Every frame goes to ``DIR/logs/<scenario>-<strategy>.blf`` (unless the run's
+``keep_log`` is off: a sweep's row); the metrics are computed from those frames only,
+after the run (also after an interrupted one), read by the same reader as a log file
+(:func:`bench.logread.read_log` over the recorder's frames, kept in memory).
 """
 
 from __future__ import annotations
@@ -25,16 +27,17 @@ from pathlib import Path
 import can
 
 from bench import analysis, provenance
-from bench.files import OutputError
+from bench.files import OutputError, write_atomic
 from bench.logread import read_log
 from bench.node import BenchNode
 from bench.processes import ChildSet
-from bench.recorder import Recorder
+from bench.recorder import ChannelTap, Recorder
 from bench.scenarios import Pickup, Scenario
 from bench.verdict import RunFacts, invalid_reasons
 from dbc import database
 from dbc.cli_common import Clock
-from dbc.errors import BusLayerError, LockstepError
+from dbc.errors import BusLayerError, LockstepError, TransportError
+from dbc.node_main import stats_json
 from dbc.runtime import (
     JOIN_TIMEOUT_S,
     LOCKSTEP_TIMEOUT_S,
@@ -52,6 +55,7 @@ from dbc.transport import (
     DEFAULT_UDP_GROUP,
     DEFAULT_UDP_PORT,
     BusConfig,
+    daq_config,
     open_bus,
     private_udp_endpoint,
     resolve,
@@ -84,12 +88,17 @@ class TcuLaunch:
     :param excite: identification mode at this operating point (``slip``, ``locked``).
     :param excite_seed: seed of the excitation.
     :param excite_duration_s: length of the excitation, s.
+    :param excite_gear: gear of the excitation (``None``: the point's own).
+    :param gear_scheduled: imsr: the operating points whose predictors are the
+        driveline's gear's (``tcu --gear-scheduled POINTS``; empty: 5th's).
     :param predictor: imsr's predictor file (``None``: the shipped one).
     """
 
     def __post_init__(self) -> None:
         if self.predictor is not None and self.strategy != "imsr":
             raise RunError("--predictor is for the imsr strategy")
+        if self.gear_scheduled and self.strategy != "imsr":
+            raise RunError("--gear-scheduled is for the imsr strategy")
 
     @property
     def uses_predictor(self) -> bool:
@@ -112,6 +121,8 @@ class TcuLaunch:
     excite_seed: int = 0
     excite_duration_s: float = 4.0
     predictor: str | None = None
+    excite_gear: int | None = None
+    gear_scheduled: tuple[str, ...] = ()
 
     @property
     def label(self) -> str:
@@ -123,17 +134,23 @@ class TcuLaunch:
         out = ["--strategy", self.strategy]
         if self.predictor is not None:
             out += ["--predictor", self.predictor]
+        if self.gear_scheduled:
+            out += ["--gear-scheduled", ",".join(self.gear_scheduled)]
         if self.excite is not None:
             out += ["--excite", self.excite, "--excite-seed", str(self.excite_seed),
                     "--excite-duration", repr(self.excite_duration_s)]
+            if self.excite_gear is not None:
+                out += ["--excite-gear", str(self.excite_gear)]
         return out
 
     def node(self, contract: database.Contract) -> TcuNode:
         """The TCU node for an in-process run."""
         core = None
         if self.excite is not None:
-            core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed)
-        return TcuNode(contract, self.strategy, core=core, predictor=self.predictor)
+            core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed,
+                                     gear=self.excite_gear)
+        return TcuNode(contract, self.strategy, core=core, predictor=self.predictor,
+                       gear_scheduled=self.gear_scheduled)
 
 
 @dataclass(frozen=True)
@@ -158,6 +175,13 @@ class RunSpec:
     :param session: the lockstep session of the run's SIM frames (``None``: a new
         random one per run, chosen when it starts; ``--attach`` needs the one the
         nodes were started with, docs/design.md section 4).
+    :param daq_channel: a second bus for the plant's DAQ stream (``--daq-channel``:
+        a udp multicast group or a SocketCAN channel; ``None``: DAQ on the control
+        bus); recorded into the same log as channel 1 (docs/design.md section 3).
+    :param daq_port: its udp_multicast port (``None``: the control port + 1).
+    :param keep_log: write the run's BLF log (``bench run`` always does); ``False``:
+        the frames stay in memory for the metrics only (the same metrics, nothing
+        written under ``logs/``; a sweep's rows).
     """
 
     scenario_name: str
@@ -174,9 +198,19 @@ class RunSpec:
     join_timeout_s: float = JOIN_TIMEOUT_S
     miss_budget: int = 0
     session: int | None = None
+    daq_channel: str | None = None
+    daq_port: int | None = None
+    keep_log: bool = True
 
     def __post_init__(self) -> None:
         self.tcu.predictor_sha256()  # a bad file stops here, before anything starts
+        if self.daq_port is not None and self.daq_channel is None:
+            raise RunError("--daq-port needs --daq-channel")
+        if self.daq_channel is not None and self.transport is Transport.INPROC:
+            raise RunError(
+                "--daq-channel needs a bus: --transport udp or socketcan (inproc hands "
+                "frames over in one process and has no bus load)"
+            )
         if self.attach and self.clock is Clock.LOCKSTEP and self.session is None:
             raise RunError(
                 "--attach in lockstep needs the session the nodes were started with: "
@@ -207,6 +241,11 @@ class RunSpec:
     @property
     def log_path(self) -> Path:
         return self.out_dir / "logs" / f"{self.label}.blf"
+
+    @property
+    def channels(self) -> int:
+        """Buses the run's log records: 2 with a DAQ channel, else 1."""
+        return 1 if self.daq_channel is None else 2
 
 
 @dataclass(frozen=True)
@@ -244,10 +283,16 @@ class RunResult:
     shifts: list[dict[str, object]] = field(default_factory=list)
     actuator: dict[str, float] | None = None
     settings: dict[str, object] = field(default_factory=dict)
+    #: the scenario's file, its SHA-256 and every key's value (``None``: built in code)
+    scenario_file: dict[str, object] | None = None
     code_version: str = ""
     dbc_sha256: str = ""
     predictor_sha256: str | None = None
+    #: imsr: the operating points whose predictors were the driveline's gear's
+    #: (``--gear-scheduled``; empty: 5th's in every gear), ``None`` for the others
+    predictor_gear_scheduled: list[str] | None = None
     date: str = ""
+    #: the run's log, relative to the run folder ("" when it was not kept)
     log: str = ""
     interrupted: bool = False
     error: str | None = None
@@ -283,9 +328,11 @@ class RunResult:
             "shifts": self.shifts,
             "actuator": self.actuator,
             "settings": self.settings,
+            "scenario_file": self.scenario_file,
             "code_version": self.code_version,
             "dbc_sha256": self.dbc_sha256,
             "predictor_sha256": self.predictor_sha256,
+            "predictor_gear_scheduled": self.predictor_gear_scheduled,
             "date": self.date,
         }
         if self.interrupted:
@@ -323,7 +370,10 @@ def run_one(
     log_path = spec.log_path
     realtime = spec.clock is Clock.REALTIME
     try:
-        recorder = Recorder(log_path, contract, realtime=realtime)
+        recorder = Recorder(
+            log_path, contract, realtime=realtime, channels=spec.channels,
+            keep_log=spec.keep_log,
+        )
     except OutputError as exc:
         raise RunError(str(exc)) from None
     bench = BenchNode(contract, spec.scenario, recorder, wait_for_nodes=realtime)
@@ -344,11 +394,14 @@ def run_one(
     except OutputError as exc:  # the log cannot be written: no metrics from half a log
         raise RunError(str(exc)) from None
     wall = time.perf_counter() - wall0
-    if error is not None and not log_path.exists():
+    if error is not None and spec.keep_log and not log_path.exists():
         raise RunError(error)
-    log = read_log(log_path, contract, analysis.ANALYSIS_MESSAGES)
+    # the frames the log holds, from memory: the same reader as for the file
+    log = read_log(recorder.frame_table(), contract, analysis.ANALYSIS_MESSAGES)
     trace = analysis.daq_trace(log)
-    shift_list = [s.as_json() for s in analysis.shifts(log, contract, trace)]
+    settings = spec.scenario.settings
+    truth = (settings.mass_kg, settings.grade_deg)  # what the plant runs with
+    shift_list = [s.as_json() for s in analysis.shifts(log, contract, trace, truth)]
     actuator = None
     if isinstance(spec.scenario, Pickup):
         tracking = analysis.actuator_tracking(log, Pickup.REFERENCE_RATE_RAD_S)
@@ -390,11 +443,14 @@ def run_one(
         shifts=shift_list,
         actuator=actuator,
         settings=dataclasses.asdict(spec.scenario.settings),
+        scenario_file=origin.as_json() if (origin := spec.scenario.origin) else None,
         code_version=provenance.code_version(),
         dbc_sha256=provenance.dbc_sha256(),
         predictor_sha256=spec.tcu.predictor_sha256(),
+        predictor_gear_scheduled=(list(spec.tcu.gear_scheduled) if spec.tcu.uses_predictor
+                                  else None),
         date=date,
-        log=str(log_path.relative_to(spec.out_dir)),
+        log=str(log_path.relative_to(spec.out_dir)) if spec.keep_log else "",
         interrupted=interrupted,
         error=error,
     )
@@ -418,6 +474,14 @@ def _run_inproc(
         session=_session(spec),
         on_tick=on_tick,
     )
+    if spec.keep_log:  # without its log a run writes nothing under logs/ (a sweep's row)
+        # the TCU's stats file, where a run over processes has it (its step CPU time)
+        stats_dir = spec.out_dir / "logs" / spec.label
+        try:
+            stats_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"cannot create {stats_dir}: {exc.strerror or exc}") from None
+        write_atomic(stats_dir / "tcu.json", json.dumps(stats_json(all_stats["TCU"], tcu)))
     return DriverOutcome(
         all_stats["PLANT"], bus={"TCU": tcu.bus_report(), "PLANT": plant.bus_report()}
     )
@@ -499,6 +563,20 @@ def bus_config(spec: RunSpec) -> BusConfig:
     return resolve("socketcan", spec.channel or DEFAULT_SOCKETCAN_CHANNEL)
 
 
+def daq_bus_config(spec: RunSpec) -> BusConfig | None:
+    """The python-can configuration of the run's DAQ channel (``None``: DAQ on the
+    control bus; :func:`dbc.transport.daq_config`).
+
+    :raises RunError: the DAQ channel is the control bus, or its port (one line).
+    """
+    if spec.daq_channel is None:
+        return None
+    try:
+        return daq_config(bus_config(spec), spec.daq_channel, spec.daq_port)
+    except TransportError as exc:
+        raise RunError(str(exc)) from None
+
+
 def probe_bus(spec: RunSpec) -> None:
     """Open the run's bus and close it again, sending nothing: a bus that cannot be
     opened stops ``bench run`` before any file is written.
@@ -507,6 +585,9 @@ def probe_bus(spec: RunSpec) -> None:
     """
     if spec.transport is not Transport.INPROC:
         open_bus(bus_config(spec)).shutdown()
+        daq = daq_bus_config(spec)
+        if daq is not None:
+            open_bus(daq).shutdown()
 
 
 def _bus_flags(config: BusConfig) -> list[str]:
@@ -514,6 +595,16 @@ def _bus_flags(config: BusConfig) -> list[str]:
     flags = ["--interface", config.interface, "--channel", config.channel]
     if "port" in config.options:
         flags += ["--port", str(config.options["port"])]
+    return flags
+
+
+def _daq_flags(config: BusConfig | None) -> list[str]:
+    """plant-node's ``--daq-channel/--daq-port`` for the run's DAQ channel."""
+    if config is None:
+        return []
+    flags = ["--daq-channel", config.channel]
+    if "port" in config.options:
+        flags += ["--daq-port", str(config.options["port"])]
     return flags
 
 
@@ -541,21 +632,32 @@ def _run_processes(
     stats_dir = spec.out_dir / "logs" / spec.label
     plant_settings = spec.scenario.plant_settings()
     sets = [arg for key, value in plant_settings.items() for arg in ("--set", f"{key}={value}")]
+    daq = daq_bus_config(spec)
     bus = open_bus(config)  # before the children start: the bench hears everything
     children = ChildSet(stats_dir)
+    tap: ChannelTap | None = None
     try:
+        if daq is not None:  # the DAQ channel, recorded into the same log (channel 1)
+            tap = _start_tap(contract, daq, bench, spec)
+            if spec.clock is Clock.REALTIME:  # its stamps on the bench's wall-clock ticks
+                on_tick = _aligning(tap, on_tick)
         if spec.attach:  # the TCU and the plant (or the real bench) are already on the bus
-            return _run_attached(contract, bus, bench, spec, stop, on_tick)
+            outcome = _run_attached(contract, bus, bench, spec, stop, on_tick)
+            _stop_tap(tap)
+            return outcome
         tcu_stats = ["--stats-file", str(stats_dir / "tcu.json")]
         children.spawn("tcu", _node_argv("tcu", [*spec.tcu.argv(), *common, *tcu_stats]))
         plant_stats = ["--stats-file", str(stats_dir / "plant-node.json")]
-        children.spawn("plant-node", _node_argv("plant-node", [*sets, *common, *plant_stats]))
+        plant_argv = [*sets, *common, *_daq_flags(daq), *plant_stats]
+        children.spawn("plant-node", _node_argv("plant-node", plant_argv))
 
         watchdog = children.death_reason
         if spec.clock is Clock.REALTIME:
-            return _run_realtime(
+            outcome = _run_realtime(
                 contract, bus, bench, children, stop, watchdog, stats_dir, on_tick
             )
+            _stop_tap(tap)
+            return outcome
         participant = LockstepParticipant(
             contract,
             bus,
@@ -582,10 +684,50 @@ def _run_processes(
         reason = children.death_reason()
         if reason is not None:
             raise LockstepError(reason)
+        _stop_tap(tap)
     finally:
         children.stop()
         bus.shutdown()
+        if tap is not None:
+            tap.close()
     return DriverOutcome(stats)
+
+
+def _start_tap(
+    contract: database.Contract, config: BusConfig, bench: BenchNode, spec: RunSpec
+) -> ChannelTap:
+    """Open the DAQ channel and record it from a thread (:class:`ChannelTap`)."""
+    if bench.recorder is None:
+        raise RunError("internal: a DAQ channel without a recorder")
+    return ChannelTap(
+        open_bus(config),
+        bench.recorder,
+        contract,
+        _session(spec),
+        realtime=spec.clock is Clock.REALTIME,
+    ).start()
+
+
+def _aligning(
+    tap: ChannelTap, on_tick: Callable[[int], None] | None
+) -> Callable[[int], None]:
+    """``on_tick`` that first gives the tap the bench's realtime tick."""
+
+    def hook(tick: int) -> None:
+        tap.align(tick)
+        if on_tick is not None:
+            on_tick(tick)
+
+    return hook
+
+
+def _stop_tap(tap: ChannelTap | None) -> None:
+    """The DAQ channel's last frames in, after the run's end (its End copy)."""
+    if tap is not None:
+        try:
+            tap.stop()
+        except OutputError as exc:
+            raise RunError(str(exc)) from None
 
 
 def _run_realtime(

@@ -5,17 +5,41 @@ A scenario says how the plant starts (``plant-node --set`` settings) and, every
 50 ms bench tick, turns what the bench sees on the bus
 (:class:`Observation`) into what it commands (:class:`BenchCommand`: BENCH_CTRL,
 TC1, LMC_CMD). No I/O, time passed in.
+
+What a scenario is, is data: a TOML file (:mod:`bench.scenario_file`); the built-in
+ones are shipped in ``bench/scenario_data/``. The API ``bench run`` and ``bench sweep``
+use (stable)::
+
+    load(ref: str | Path) -> ScenarioSpec        # a built-in name, or a .toml path
+    keys(spec: ScenarioSpec) -> dict[str, Allowed | Choice]   # what --set may change
+    parse_sets(items: Sequence[str], spec: ScenarioSpec | None = None)
+        -> dict[str, KeyValue]                     # --set texts, typed and checked
+    build(spec: ScenarioSpec | str, values: Mapping[str, KeyValue]) -> Scenario
+    SCENARIOS: dict[str, ScenarioSpec]             # the built-ins, by name
+    expand(names: list[str]) -> list[str]          # composites (bench) expanded
+
+Every error is a :class:`~plant_node.config.SettingError` (a ``ValueError``) of one
+line naming the file or flag and the key.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from bench import scenario_file
+from bench.scenario_file import (
+    Choice,
+    KeyValue,
+    ScenarioFileError,
+    ScenarioSpec,
+    demand_at,
+    keys,
+)
 from dbc.enums import DriveMode, Phase, RunState
-from plant_node import config as plant_config
 from plant_node.config import (
     Allowed,
     PlantConfig,
@@ -26,6 +50,24 @@ from plant_node.config import (
     format_setting,
     setting,
 )
+
+__all__ = [
+    "SCENARIOS",
+    "BenchCommand",
+    "Choice",
+    "KeyValue",
+    "Observation",
+    "Scenario",
+    "ScenarioError",
+    "ScenarioFileError",
+    "ScenarioSpec",
+    "Settings",
+    "build",
+    "expand",
+    "keys",
+    "load",
+    "parse_sets",
+]
 
 SETTLE_MS = 500  # ms of steady driving recorded after the last shift
 
@@ -81,18 +123,9 @@ class Settings:
     shift_noise_std_n: float = setting(0.0, _plant("shift_noise_std_n"))
     seed: int = setting(0, _plant("seed"))
     #: driver's demand at the gearbox input, Nm (bench-decel asks for its negative)
-    torque_demand_nm: float = setting(800.0, Allowed.number(
-        -2_900.0, 2_900.0, "Nm",
-        "the engine's 2300 Nm full load plus the EM's 600 Nm peak at the gearbox input, "
-        "either sign (negative: braking); inside BENCH_CTRL DriverTorqueDemand (+-6553 Nm)",
-    ))
+    torque_demand_nm: float = setting(800.0, scenario_file.number("torque_demand_nm"))
     #: a scenario that does not end by then is cut, s
-    timeout_s: float = setting(30.0, Allowed.number(
-        1.0, 600.0, "s",
-        "past the first shift request (0.5 s into sim1, sim2 and sim3: a shorter cap ends "
-        "them before they shift); ten minutes is seven times the longest scenario "
-        "(bench-accel, about 87 s; cap 120 s) and about 25 MB of log",
-    ))
+    timeout_s: float = setting(30.0, scenario_file.number("timeout_s"))
 
     def __post_init__(self) -> None:
         check_fields(self, "scenario setting", SettingError)
@@ -118,18 +151,58 @@ class Settings:
         return dataclasses.replace(base, **fields)
 
 
-def parse_sets(items: Sequence[str]) -> dict[str, SettingValue]:
-    """``bench run --set KEY=VALUE`` flags as typed values, each checked against
-    :class:`Settings`' table (a repeated key, an unknown key, a text that is not a
-    number, a value out of range: :class:`~plant_node.config.SettingError`, one line)."""
-    return plant_config.parse_sets(items, Settings.table())
+def parse_sets(
+    items: Sequence[str], spec: ScenarioSpec | None = None
+) -> dict[str, KeyValue]:
+    """``bench run --set KEY=VALUE`` flags as typed values, each checked against the
+    keys of ``spec`` (:func:`keys`), or of the whole namespace when ``None`` (a
+    repeated key, an unknown key, a text that is not of the key's kind, a value out of
+    range: :class:`~plant_node.config.SettingError`, one line; an unknown key lists the
+    valid ones)."""
+    table = keys(spec) if spec is not None else scenario_file.namespace()
+    return scenario_file.parse_sets(items, table)
+
+
+@dataclass(frozen=True)
+class Origin:
+    """Where a built scenario came from, for metrics.json: the file and its SHA-256,
+    the built-in's name, and every key's value the run used."""
+
+    path: str
+    sha256: str
+    builtin: str | None
+    values: Mapping[str, KeyValue]
+
+    def as_json(self) -> dict[str, object]:
+        return {
+            "path": self.path,
+            "builtin": self.builtin,
+            "sha256": self.sha256,
+            "values": dict(self.values),
+        }
 
 
 class Scenario:
-    """Base: constant commands, ended by :meth:`update` returning ``RunState.END``."""
+    """Base: constant commands, ended by :meth:`update` returning ``RunState.END``.
+
+    :ivar extra_load_nm: the load motor's extra torque at the gearbox output, Nm
+        (LMC_CMD and the plant's start value).
+    :ivar rolling_resistance, drag_coefficient: the road load's f and C_D (eq. 6), the
+        plant's settings for the run.
+    :ivar profile: the driver's demand as (t_s, Nm) points (``None``: the constant
+        ``settings.torque_demand_nm``); :attr:`braking` applies the negative.
+    :ivar origin: the file it was built from (``None``: built in code).
+    """
 
     name = "base"
     description = ""
+    extra_load_nm = 0.0
+    #: the road load's coefficients f and C_D of eq. 6 (the plant's defaults, Table 2)
+    rolling_resistance = 0.004
+    drag_coefficient = 0.5
+    profile: tuple[tuple[float, float], ...] | None = None
+    braking = False
+    origin: Origin | None = None
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
@@ -145,6 +218,9 @@ class Scenario:
             "actuator_scale": format_setting(s.actuator_scale),
             "shift_noise_std_n": format_setting(s.shift_noise_std_n),
             "seed": format_setting(s.seed),
+            "extra_load_torque_nm": format_setting(self.extra_load_nm),
+            "rolling_resistance": format_setting(self.rolling_resistance),
+            "drag_coefficient": format_setting(self.drag_coefficient),
         }
 
     def initial_command(self) -> BenchCommand:
@@ -157,8 +233,15 @@ class Scenario:
 
     def _command(self, **changes: float | int) -> BenchCommand:
         s = self.settings
-        base = BenchCommand(mass_kg=s.mass_kg, grade_deg=s.grade_deg)
+        base = BenchCommand(mass_kg=s.mass_kg, grade_deg=s.grade_deg,
+                            extra_load_nm=self.extra_load_nm)
         return dataclasses.replace(base, **changes)  # type: ignore[arg-type]
+
+    def demand_nm(self, t_ms: int, constant: float) -> float:
+        """The driver's demand at the gearbox input at ``t_ms``, Nm: the profile's, or
+        ``constant``; negated when braking."""
+        demand = constant if self.profile is None else demand_at(self.profile, t_ms)
+        return -demand if self.braking else demand
 
     #: how long the scenario usually runs, simulated s (``None``: up to its time-out)
     typical_s: float | None = None
@@ -224,15 +307,19 @@ class SingleShift(Scenario):
         return self._command(
             run_state=RunState.END if end else RunState.RUN,
             drive_mode=mode,
-            driver_torque_nm=self.settings.torque_demand_nm,
+            driver_torque_nm=self.demand_nm(obs.t_ms, self.settings.torque_demand_nm),
             requested_gear=requested,
         )
 
 
 class GearSweep(Scenario):
-    """Shifts through the gears while driving: up from 1 (``bench-accel``) or down
-    from 8 (``bench-decel``), one request whenever the TCU is idle and the input
-    shaft passes the shift point."""
+    """Shifts through the gears while driving: up from ``first_gear`` (``bench-accel``:
+    1 to 8) or down (``bench-decel``: 8 to 1) to ``last_gear``, one request whenever
+    the TCU is idle and the input shaft passes the shift point.
+
+    :param torque_nm: the driver's demand at the gearbox input, Nm (what a profile
+        replaces); given as is, not negated by :attr:`braking`.
+    """
 
     def __init__(
         self,
@@ -245,15 +332,20 @@ class GearSweep(Scenario):
         mode_later: int,
         hybrid_above_kmh: float,
         torque_nm: float,
+        first_gear: int | None = None,
+        last_gear: int | None = None,
     ) -> None:
         super().__init__(settings)
         self.upshift, self.speed_kmh, self.shift_rpm = upshift, speed_kmh, shift_rpm
         self.engine_on, self.mode_first, self.mode_later = engine_on, mode_first, mode_later
         self.hybrid_above_kmh, self.torque_nm = hybrid_above_kmh, torque_nm
-        self.requested = 1 if upshift else 8
-        self.last_gear = 8 if upshift else 1
+        self.requested = first_gear if first_gear is not None else (1 if upshift else 8)
+        if last_gear is None:
+            last_gear = 8 if upshift else 1
+        self.last_gear = last_gear
         # seven shifts while the truck speeds up (about 87 s) or slows down (about 72 s)
-        self.typical_s = 90.0 if upshift else 75.0
+        shifts = abs(self.last_gear - self.requested)
+        self.typical_s = (90.0 if upshift else 75.0) * shifts / 7
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -278,10 +370,13 @@ class GearSweep(Scenario):
             mode = self.mode_later
         finished = obs.current_gear == self.last_gear and obs.tcu_phase == Phase.IDLE
         end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
+        demand = self.torque_nm
+        if self.profile is not None:
+            demand = self.demand_nm(obs.t_ms, 0.0)
         return self._command(
             run_state=RunState.END if end else RunState.RUN,
             drive_mode=mode,
-            driver_torque_nm=self.torque_nm,
+            driver_torque_nm=demand,
             requested_gear=self.requested,
         )
 
@@ -296,14 +391,28 @@ class Pickup(Scenario):
     #: rate, rad/s (the rate of the position reference both closed loops track)
     REFERENCE_RATE_RAD_S = 200.0
 
-    def __init__(self, settings: Settings, request_ms: int = 500) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        request_ms: int = 500,
+        start_gear: int = 4,
+        speed_kmh: float = 40.0,
+        engine_on: bool = True,
+        mode: DriveMode = DriveMode.HYBRID,
+    ) -> None:
         super().__init__(settings)
         self.request_ms = request_ms
+        self.start_gear, self.speed_kmh, self.engine_on = start_gear, speed_kmh, engine_on
+        self.mode = mode
         self.typical_s = (request_ms + 500 + SETTLE_MS) / 1e3  # a pickup takes < 0.5 s
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
-        out.update(gear="4", vehicle_speed_kmh="40", engine_on="true")
+        out.update(
+            gear=format_setting(self.start_gear),
+            vehicle_speed_kmh=format_setting(self.speed_kmh),
+            engine_on=format_setting(self.engine_on),
+        )
         return out
 
     def update(self, obs: Observation) -> BenchCommand:
@@ -317,122 +426,76 @@ class Pickup(Scenario):
         end = self._end_after_settle(obs, finished) or obs.t_ms >= self.settings.timeout_s * 1e3
         return self._command(
             run_state=RunState.END if end else RunState.RUN,
-            drive_mode=DriveMode.HYBRID,
-            driver_torque_nm=self.settings.torque_demand_nm,
-            requested_gear=4,
+            drive_mode=self.mode,
+            driver_torque_nm=self.demand_nm(obs.t_ms, self.settings.torque_demand_nm),
+            requested_gear=self.start_gear,
             disengage=disengage,
         )
 
 
-@dataclass(frozen=True)
-class ScenarioSpec:
-    """A named scenario: defaults and a factory."""
-
-    name: str
-    description: str
-    defaults: Settings
-    build: Callable[[Settings], Scenario]
-    parts: tuple[str, ...] = field(default_factory=tuple)  # for composite scenarios
+def _mode(value: KeyValue) -> DriveMode:
+    return DriveMode[str(value).upper()]
 
 
-def _sim3(s: Settings) -> Scenario:
-    return Pickup(s)
+def _from_spec(spec: ScenarioSpec) -> Scenario:
+    """The state machine of a checked spec."""
+    v = spec.values
+    settings = Settings(**{name: v[name] for name in Settings.table()})  # type: ignore[arg-type]
+    start, speed, engine_on = int(v["start_gear"]), float(v["speed_kmh"]), bool(v["engine_on"])
+    scenario: Scenario
+    if spec.schedule == "single":
+        scenario = SingleShift(
+            settings, start, int(v["target_gear"]), speed_kmh=speed, engine_on=engine_on,
+            mode_before=_mode(v["drive_mode"]), mode_after=_mode(v["mode_after"]),
+            request_ms=int(v["request_ms"]),
+        )
+    elif spec.schedule == "sweep":
+        target = int(v["target_gear"])
+        scenario = GearSweep(
+            settings,
+            upshift=target > start,
+            speed_kmh=speed,
+            shift_rpm=float(v["shift_rpm"]),
+            engine_on=engine_on,
+            mode_first=_mode(v["drive_mode"]),
+            mode_later=_mode(v["mode_after"]),
+            hybrid_above_kmh=float(v["mode_switch_kmh"]),
+            torque_nm=-settings.torque_demand_nm if v["braking"] else settings.torque_demand_nm,
+            first_gear=start,
+            last_gear=target,
+        )
+    else:
+        scenario = Pickup(settings, int(v["request_ms"]), start, speed, engine_on,
+                          _mode(v["drive_mode"]))
+    scenario.extra_load_nm = float(v["extra_load_nm"])
+    scenario.rolling_resistance = float(v["rolling_resistance"])
+    scenario.drag_coefficient = float(v["drag_coefficient"])
+    scenario.braking = bool(v["braking"])
+    scenario.profile = spec.profile
+    scenario.name, scenario.description = spec.name, spec.description
+    path = scenario_file.builtin_label(spec.builtin) if spec.builtin else str(spec.path)
+    scenario.origin = Origin(path, spec.sha256, spec.builtin, dict(v))
+    return scenario
 
 
-def _sim1(s: Settings) -> Scenario:
-    # condition 1: 4 -> 5, the EM starts the engine through the clutch during the shift
-    return SingleShift(
-        s, 4, 5, speed_kmh=40.0, engine_on=False,
-        mode_before=DriveMode.EV, mode_after=DriveMode.HYBRID,
-    )
-
-
-def _sim2(s: Settings) -> Scenario:
-    # condition 2: climbing, engine running, hybrid mode
-    return SingleShift(
-        s, 4, 5, speed_kmh=40.0, engine_on=True,
-        mode_before=DriveMode.HYBRID, mode_after=DriveMode.HYBRID,
-    )
-
-
-def _accel(s: Settings) -> Scenario:
-    return GearSweep(
-        s,
-        upshift=True,
-        speed_kmh=0.0,
-        shift_rpm=1500.0,
-        engine_on=False,
-        mode_first=DriveMode.EV,
-        mode_later=DriveMode.HYBRID,
-        hybrid_above_kmh=15.0,
-        torque_nm=s.torque_demand_nm,
-    )
-
-
-def _decel(s: Settings) -> Scenario:
-    return GearSweep(
-        s,
-        upshift=False,
-        speed_kmh=80.0,
-        shift_rpm=900.0,
-        engine_on=True,
-        mode_first=DriveMode.HYBRID,
-        mode_later=DriveMode.HYBRID,
-        hybrid_above_kmh=0.0,
-        torque_nm=-s.torque_demand_nm,
-    )
-
-
-SCENARIOS: dict[str, ScenarioSpec] = {
-    spec.name: spec
-    for spec in (
-        ScenarioSpec(
-            "sim1",
-            "4->5 upshift, flat, 25 t, engine started through the clutch "
-            "during the shift (condition 1, Table 3)",
-            Settings(),
-            _sim1,
-        ),
-        ScenarioSpec(
-            "sim2-heavy",
-            "4->5 upshift climbing 5 deg, 25 t (condition 2)",
-            Settings(grade_deg=5.0, torque_demand_nm=1500.0),
-            _sim2,
-        ),
-        ScenarioSpec(
-            "sim2-light",
-            "4->5 upshift climbing 5 deg, 9.2 t (condition 2)",
-            Settings(mass_kg=9_200.0, grade_deg=5.0, torque_demand_nm=1000.0),
-            _sim2,
-        ),
-        ScenarioSpec(
-            "sim3-param",
-            "pickup of about 10 rad, actuator parameters -10 %, white noise on the shift "
-            "resistance (condition 3, Fig. 16)",
-            Settings(actuator_scale=0.9, shift_noise_std_n=100.0, torque_demand_nm=400.0),
-            _sim3,
-        ),
-        ScenarioSpec(
-            "sim3-noise",
-            "the same pickup with the noise only (condition 3, Fig. 17)",
-            Settings(shift_noise_std_n=100.0, torque_demand_nm=400.0),
-            _sim3,
-        ),
-        ScenarioSpec(
-            "bench-accel",
-            "EV launch, hybrid at speed, upshifts 1->8 (Tables 4-6)",
-            Settings(torque_demand_nm=1200.0, timeout_s=120.0),
-            _accel,
-        ),
-        ScenarioSpec(
-            "bench-decel",
-            "downshifts 8->1 while decelerating (Fig. 18)",
-            Settings(torque_demand_nm=1200.0, timeout_s=120.0),
-            _decel,
-        ),
-    )
-}
+#: the built-in scenarios, read from their shipped files (bench/scenario_data/)
+SCENARIOS: dict[str, ScenarioSpec] = scenario_file.load_builtins()
 COMPOSITES = {"bench": ("bench-accel", "bench-decel")}
+
+
+def load(ref: str | Path) -> ScenarioSpec:
+    """A built-in scenario by name, or a scenario file by path (a ``Path``, or a text
+    that names a ``.toml`` file or has a ``/``).
+
+    :raises ScenarioError: an unknown built-in name (the valid ones listed).
+    :raises ScenarioFileError: the file cannot be read or fails its checks.
+    """
+    if isinstance(ref, Path) or ref.endswith(".toml") or "/" in ref:
+        return scenario_file.read(Path(ref))
+    spec = SCENARIOS.get(ref)
+    if spec is None:
+        raise ScenarioError(f"unknown scenario {ref!r}; valid: {', '.join(SCENARIOS)}")
+    return spec
 
 
 def expand(names: list[str]) -> list[str]:
@@ -452,18 +515,17 @@ def expand(names: list[str]) -> list[str]:
     return out
 
 
-def build(name: str, values: Mapping[str, SettingValue]) -> Scenario:
-    """The scenario ``name`` with typed ``--set`` values (:func:`parse_sets`) applied;
-    the plant settings it makes are checked against the plant's table too, so that a
-    run that starts has settings the plant takes.
+def build(spec: ScenarioSpec | str, values: Mapping[str, KeyValue]) -> Scenario:
+    """The scenario ``spec`` (or the built-in of that name) with typed ``--set`` values
+    (:func:`parse_sets`) applied; the plant settings it makes are checked against the
+    plant's table too, so that a run that starts has settings the plant takes.
 
-    :raises ScenarioError: an unknown scenario.
-    :raises SettingError: an unknown setting, or one out of the scenario's or the
-        plant's range.
+    :raises ScenarioError: an unknown built-in name.
+    :raises SettingError: a key the scenario does not have, a value out of the
+        scenario's or the plant's range, keys that disagree (one line).
     """
-    spec = SCENARIOS.get(name)
-    if spec is None:
-        raise ScenarioError(f"unknown scenario {name!r}; valid: {', '.join(SCENARIOS)}")
-    scenario = spec.build(Settings.with_values(spec.defaults, values))
+    if isinstance(spec, str):
+        spec = load(spec)
+    scenario = _from_spec(scenario_file.with_values(spec, values))
     PlantConfig.from_overrides(scenario.plant_settings())
     return scenario

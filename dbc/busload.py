@@ -16,6 +16,10 @@ time):
   figure is an upper bound of the real load. Mean over the recording and peak
   over fixed windows (10 ms by default).
 
+* :func:`worst_case_by_channel` / :func:`measured_loads_from_log` -- the same per
+  bus with ``--daq-channel`` (DAQ on a second bus, SIM_SYNC copied there in
+  lockstep; docs/design.md section 3), and a log's load per channel.
+
 Pure functions; the DBC is passed in (see :func:`dbc.database.load`), never
 loaded here. The only I/O is :func:`measured_load_from_log` reading a log
 with :func:`can.LogReader` (BLF, ASC, candump, CSV, ... by file extension).
@@ -260,6 +264,114 @@ def measured_load_from_log(
             dlc = 0 if msg.is_remote_frame else msg.dlc
             rows.append((msg.timestamp, msg.arbitration_id, dlc, msg.is_extended_id))
     return _measure(rows, bitrate, window_s)
+
+
+#: the lockstep protocol's messages: on simulated buses only (docs/design.md section 4)
+SIM_MESSAGES: tuple[str, ...] = ("SIM_SYNC", "SIM_ACK")
+#: messages on the DAQ channel with ``--daq-channel`` (as dbc.runtime.bus_io's
+#: DAQ_CHANNEL_MESSAGES), SIM_SYNC copied there in lockstep as its tick marker
+DAQ_CHANNEL_MESSAGES: tuple[str, ...] = ("DAQ",)
+
+
+@dataclass(frozen=True)
+class ChannelWorstCase:
+    """Worst-case load of one bus of a layout, without and with the lockstep frames.
+
+    :param name: which bus (``control``, ``DAQ``, ``one channel``).
+    :param realtime: the bus on the wall clock (what a real bench bus carries).
+    :param lockstep: the same with the SIM frames a lockstep run adds on it.
+    """
+
+    name: str
+    realtime: BusLoad
+    lockstep: BusLoad
+
+
+def worst_case_by_channel(db: Database, bitrate: int = 1_000_000) -> tuple[ChannelWorstCase, ...]:
+    """Worst-case loads of the two layouts: one channel, and ``--daq-channel`` (the
+    control bus keeps SIM_SYNC and SIM_ACK; the DAQ channel carries DAQ and, in
+    lockstep, a copy of SIM_SYNC).
+
+    :raises ValueError: as :func:`worst_case_load`.
+    """
+    names = [m.name for m in db.messages]
+    daq_only = [n for n in names if n not in DAQ_CHANNEL_MESSAGES]
+    daq_sync = [n for n in daq_only if n != "SIM_SYNC"]
+
+    def load(exclude: Collection[str]) -> BusLoad:
+        return worst_case_load(db, bitrate, exclude)
+
+    return (
+        ChannelWorstCase("one channel", load(SIM_MESSAGES), load(())),
+        ChannelWorstCase("control", load(NON_CONTROL_MESSAGES), load(DAQ_CHANNEL_MESSAGES)),
+        ChannelWorstCase("DAQ", load(daq_only), load(daq_sync)),
+    )
+
+
+def measured_loads_from_log(
+    path: str | PathLike[str],
+    bitrate: int = 1_000_000,
+    window_s: float = 0.010,
+    exclude_pgns: Collection[int] = (),
+) -> dict[int, MeasuredLoad]:
+    """:func:`measured_load_from_log` per channel of the log (``can.Message.channel``,
+    0 where a log keeps none), leaving out the frames of ``exclude_pgns``.
+
+    :raises ValueError: if the log holds a CAN FD frame, or on bad arguments.
+    :raises OSError: if the file cannot be read.
+    """
+    rows: dict[int, list[tuple[float, int, int, bool]]] = {}
+    excluded = frozenset(exclude_pgns)
+    with can.LogReader(path) as reader:
+        for msg in reader:
+            if msg.is_error_frame:
+                continue
+            if msg.is_fd:
+                raise ValueError(f"{path}: CAN FD frame 0x{msg.arbitration_id:X}; classic only")
+            if excluded and msg.is_extended_id and j1939.pgn(msg.arbitration_id) in excluded:
+                continue
+            channel = msg.channel if isinstance(msg.channel, int) else 0
+            dlc = 0 if msg.is_remote_frame else msg.dlc
+            rows.setdefault(channel, []).append(
+                (msg.timestamp, msg.arbitration_id, dlc, msg.is_extended_id)
+            )
+    return {channel: _measure(r, bitrate, window_s) for channel, r in sorted(rows.items())}
+
+
+def format_channels(
+    worst: Iterable[ChannelWorstCase],
+    measured: Mapping[int, MeasuredLoad] | None = None,
+    without_sim: Mapping[int, MeasuredLoad] | None = None,
+) -> str:
+    """The per-channel summary of ``bench busload``: the worst case of each layout's
+    buses, and each channel of a log, with and without the lockstep frames.
+
+    :returns: lines separated by ``\\n``, no trailing newline.
+    """
+    worst = tuple(worst)
+    rate = worst[0].realtime.bitrate if worst else 1_000_000
+    lines = [
+        f"Worst case per channel at {rate / 1e6:g} Mbit/s: on the wall clock (a real bench "
+        "bus) / in lockstep (SIM frames added)"
+    ]
+    for c in worst:
+        lines.append(
+            f"{c.name:<12} {100 * c.realtime.total:>6.2f} % / {100 * c.lockstep.total:>6.2f} %"
+        )
+    for channel, load in (measured or {}).items():
+        name = {0: "control", 1: "DAQ"}.get(channel, "?")
+        lines.append(
+            f"channel {channel} ({name}): {load.frames} frames in {load.duration_s:.3f} s, "
+            f"mean {100 * load.mean:.2f} %, peak {100 * load.peak:.2f} % over "
+            f"{1000 * load.window_s:g} ms"
+        )
+        bare = (without_sim or {}).get(channel)
+        if bare is not None and bare.frames != load.frames:
+            lines.append(
+                f"  without SIM_SYNC/SIM_ACK (none on a real bus): mean {100 * bare.mean:.2f} %, "
+                f"peak {100 * bare.peak:.2f} %"
+            )
+    return "\n".join(lines)
 
 
 def _pgn_key(frame_id: int) -> tuple[int, int | None]:

@@ -39,6 +39,25 @@ def add_bus_location_arguments(
     return group
 
 
+def add_daq_arguments(parser: argparse.ArgumentParser, title: str = "DAQ channel") -> None:
+    """``--daq-channel`` and ``--daq-port``: a second bus for the DAQ stream
+    (:func:`dbc.transport.daq_config`; docs/design.md section 3)."""
+    group = parser.add_argument_group(title)
+    group.add_argument(
+        "--daq-channel",
+        metavar="CH",
+        help="send the DAQ stream on a second bus of the same interface: a multicast group "
+        "for udp, vcan1/can1 for socketcan (lockstep: with a copy of each SIM_SYNC as its "
+        "tick); default: DAQ on the control bus",
+    )
+    group.add_argument(
+        "--daq-port",
+        type=int,
+        metavar="P",
+        help="udp_multicast port of the DAQ channel (default: the control port + 1)",
+    )
+
+
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     """The bus (:func:`add_bus_location_arguments`), ``--clock``, the lockstep
     time-outs, ``--session`` and ``--stats-file``: what a node process takes."""

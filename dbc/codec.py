@@ -451,11 +451,15 @@ def extended_frame(frame_id: int, data: bytearray) -> can.Message:
 
 
 class _RxMessage:
-    __slots__ = ("allowed", "decode", "e2e", "has_e2e", "length", "name", "ranges", "stream")
+    __slots__ = (
+        "allowed", "decode", "e2e", "fields", "has_e2e", "length", "name", "ranges", "stream"
+    )
 
     def __init__(self, spec: MessageSpec, allowed: frozenset[int], fast: bool) -> None:
         self.name = spec.name
         bits = BitLayout(spec.message)
+        #: the bit placement the decoders follow (what dbc.codec_batch reads columns by)
+        self.fields = bits.fields
         #: payload of the message's length -> physical values (may raise on garbage):
         #: the generated decode (dbc.codec_fast) or the reference
         self.decode: codec_fast.Decoder = bits.decode

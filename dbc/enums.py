@@ -404,6 +404,14 @@ class SimState(IntEnum):
     ABORT = 2  # the master failed: exit with an error
 
 
+@bus_enum(("TCU_VEH", "EstState"))
+class MassEstimateState(IntEnum):
+    """TCU_VEH EstState: whether the TCU's mass estimate has converged (and is used)."""
+
+    NOMINAL = 0
+    CONVERGED = 1
+
+
 @bus_enum(("SIM_ACK", "SimAckKind"))
 class AckKind(IntEnum):
     """SIM_ACK SimAckKind."""

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from dbc.cli_common import bus_options
 from dbc.database import Contract
-from dbc.errors import BusLayerError
+from dbc.errors import BusLayerError, TransportError
 from dbc.runtime import (
     SESSION_UNSET,
     LockstepMaster,
@@ -25,12 +25,13 @@ from dbc.runtime import (
     Node,
     RealtimeLoop,
     RuntimeStats,
+    StepTimes,
     StopFlag,
     default_participants,
     parse_session,
     session_from_env,
 )
-from dbc.transport import open_bus, resolve
+from dbc.transport import daq_config, open_bus, resolve
 
 EXIT_OK = 0
 EXIT_INTERRUPTED = 1
@@ -38,11 +39,15 @@ EXIT_FAILED = 2
 
 
 def stats_json(stats: RuntimeStats, node: Node | None = None) -> dict[str, object]:
-    """The driver's figures, and the node's account of the bus (``bus``) when it keeps
-    one, as a JSON-ready dict (``--stats-file``)."""
+    """The driver's figures, the node's account of the bus (``bus``) when it keeps
+    one and the CPU time of its steps (``step_cpu_ms``: steps, mean, p99, max) when it
+    measures them (a ``step_cpu`` :class:`~dbc.runtime.StepTimes`), as a JSON-ready
+    dict (``--stats-file``)."""
     report = node.bus_report() if node is not None else None
+    steps = getattr(node, "step_cpu", None)
     return {
         **({"bus": report.as_json()} if report is not None else {}),
+        **({"step_cpu_ms": steps.summary()} if isinstance(steps, StepTimes) else {}),
         "node": stats.node,
         "clock": stats.clock,
         "ticks": stats.ticks,
@@ -54,6 +59,7 @@ def stats_json(stats: RuntimeStats, node: Node | None = None) -> dict[str, objec
         "cpu_s": round(stats.cpu_s, 4),
         "join_s": round(stats.join_s, 4),
         "overruns": stats.overruns,
+        "ticks_skipped": stats.ticks_skipped,
         "deadline_misses": stats.deadline_misses,
         "lateness_ms": stats.lateness_summary(),
         "gc_collections": stats.gc_collections,
@@ -85,7 +91,8 @@ def _report(prog: str, stats: RuntimeStats, node: Node, path: str | None) -> Non
         sys.stderr.write(
             f"{prog}: realtime {stats.ticks} ticks, lateness median {late.get('median_ms', 0):.3f}"
             f" / p99 {late.get('p99_ms', 0):.3f} / max {late.get('max_ms', 0):.3f} ms, "
-            f"overruns {stats.overruns}, deadline misses {stats.deadline_misses}, "
+            f"overruns {stats.overruns}, {stats.ticks_skipped} ticks skipped, "
+            f"deadline misses {stats.deadline_misses}, "
             f"{stats.gc_collections} garbage collections in the slack "
             f"(longest {stats.gc_max_s * 1e3:.3f} ms)\n"
         )
@@ -116,11 +123,21 @@ def run_node(
     stats: RuntimeStats | None = None
     try:
         config = resolve(args.interface, args.channel, bus_options(args))
+        daq_channel = getattr(args, "daq_channel", None)
+        if daq_channel is None and getattr(args, "daq_port", None) is not None:
+            raise TransportError("--daq-port needs --daq-channel")
+        daq_port = getattr(args, "daq_port", None)
+        daq = daq_config(config, daq_channel, daq_port) if daq_channel else None
         bus = open_bus(config)
+        try:
+            daq_bus = open_bus(daq) if daq is not None else None
+        except BusLayerError:
+            bus.shutdown()
+            raise
         try:
             if args.clock == "realtime":
                 period = contract.period_ms(node.identities)
-                driver = RealtimeLoop(bus, node, contract, period, stop=stop)
+                driver = RealtimeLoop(bus, node, contract, period, stop=stop, daq_bus=daq_bus)
                 stats = driver.stats
                 driver.run(max_ticks=max_ticks)
             elif master:
@@ -134,6 +151,7 @@ def run_node(
                     join_timeout_s=args.join_timeout,
                     stop=stop,
                     session=session,
+                    daq_bus=daq_bus,
                 )
                 stats = lockstep.stats
                 lockstep.run(max_ticks=max_ticks)
@@ -154,6 +172,8 @@ def run_node(
         finally:
             node.close()
             bus.shutdown()
+            if daq_bus is not None:
+                daq_bus.shutdown()
     except BusLayerError as exc:
         sys.stderr.write(f"{prog}: {exc}\n")
         return EXIT_FAILED, stats

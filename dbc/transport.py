@@ -120,6 +120,36 @@ def resolve(
     return BusConfig(name, channel, extra)
 
 
+def daq_config(control: BusConfig, channel: str, port: int | None = None) -> BusConfig:
+    """The second bus of ``--daq-channel``: the control bus's interface and options on
+    ``channel`` (a multicast group for udp, e.g. ``vcan1`` for socketcan); for udp on
+    ``port``, by default the control port + 1 (python-can binds the port on every
+    address, so a second group on the same port would hear the control bus too).
+
+    :raises TransportError: the same channel as the control bus, or a port given for
+        an interface without ports, or the control bus's udp port (one line).
+    """
+    if control.interface == "udp_multicast":
+        control_port = int(control.options.get("port", DEFAULT_UDP_PORT))
+        daq_port = port if port is not None else control_port + 1
+        if daq_port == control_port:
+            raise TransportError(
+                f"--daq-port {daq_port} is the control bus's port: udp_multicast binds the "
+                "port on every group, so the DAQ channel needs a port of its own"
+            )
+        if not 1 <= daq_port <= 65535:
+            raise TransportError(f"--daq-port {daq_port}: not a udp port (1..65535)")
+        return BusConfig(control.interface, channel, {**control.options, "port": daq_port})
+    if port is not None:
+        raise TransportError("--daq-port is for udp_multicast; other buses take --daq-channel only")
+    if channel == control.channel:
+        raise TransportError(
+            f"--daq-channel {channel} is the control bus itself: give a second channel "
+            "(e.g. vcan1 beside vcan0, can1 beside can0)"
+        )
+    return BusConfig(control.interface, channel, dict(control.options))
+
+
 def _check_udp_route(group: str, port: int) -> None:
     """Fail early, without sending anything, if the multicast group has no route."""
     try:

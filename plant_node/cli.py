@@ -8,7 +8,7 @@ import sys
 from collections.abc import Sequence
 
 from dbc import database
-from dbc.cli_common import add_bus_arguments
+from dbc.cli_common import add_bus_arguments, add_daq_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 from plant_node.config import PlantConfig, SettingError, allowed_values, parse_sets
 
@@ -49,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="lockstep participants to wait for, comma-separated (default from the DBC: TCU,BENCH)",
     )
     add_bus_arguments(parser)
+    add_daq_arguments(parser)
     return parser
 
 

@@ -214,7 +214,8 @@ class PlantConfig:
     the gear is engaged and the input shaft turns at least at idle speed, else at idle
     with the clutch open. Mass, grade and extra load torque are the starting values of
     the load motor; the bench's LMC_CMD changes them through
-    :meth:`plant_node.plant.Plant.set_load`.
+    :meth:`plant_node.plant.Plant.set_load`. The rolling and air resistance coefficients
+    of the road load (eq. 6) replace those of ``PlantParams.vehicle`` for the run.
     """
 
     #: Engaged gear at the start, 0 = neutral.
@@ -266,6 +267,19 @@ class PlantConfig:
     #: Battery state of charge at the start, 0..1.
     battery_soc: float = setting(0.6, Allowed.number(
         0.0, 1.0, "", "a state of charge is a fraction of the capacity"
+    ))
+    #: Rolling resistance coefficient f of eq. 6 (Table 2: 0.004), in place of
+    #: ``VehicleParams.rolling_resistance``.
+    rolling_resistance: float = setting(0.004, Allowed.number(
+        0.0, 0.05, "",
+        "none (a bench check) to 0.05, a loaded truck on gravel; truck tyres on asphalt "
+        "are 0.004..0.008",
+    ))
+    #: Aerodynamic drag coefficient C_D of eq. 6 (Table 2: 0.5), in place of
+    #: ``VehicleParams.drag_coefficient``.
+    drag_coefficient: float = setting(0.5, Allowed.number(
+        0.0, 1.5, "",
+        "none (a bench check) to 1.5, past a box trailer without fairings (about 0.8..1.0)",
     ))
 
     def __post_init__(self) -> None:

@@ -213,7 +213,8 @@ class PlantNode(CanNode):
     def step(self, tick: int) -> list[can.Message]:
         if tick > 0:
             self._commands = commands_from_bus(self.bus_inputs(tick), self.reference_torque_nm)
-            self.plant.advance(self._commands, TICK_S)
+            for _ in range(max(1, tick - self._tick)):
+                self.plant.advance(self._commands, TICK_S)
         self._tick = tick
         self._track_conflicts(tick)
         m = self.plant.measurements()

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import random
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
 from plant_node.battery import Battery
@@ -245,6 +245,12 @@ class Plant:
     )
 
     def __init__(self, params: PlantParams, config: PlantConfig) -> None:
+        # the road-load coefficients are the run's settings (a scenario's file)
+        params = replace(params, vehicle=replace(
+            params.vehicle,
+            rolling_resistance=config.rolling_resistance,
+            drag_coefficient=config.drag_coefficient,
+        ))
         self.params = params
         self.config = config
         gb, dog, vp = params.gearbox, params.dog_clutch, params.vehicle

@@ -12,7 +12,13 @@ from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 from tcu.excitation import EXPERIMENTS, ExcitationCore
 from tcu.node import TcuNode
-from tcu.predictor import PredictorError, load_predictors
+from tcu.params import TcuParams
+from tcu.predictor import (
+    OPERATING_POINTS,
+    PredictorError,
+    load_predictors,
+    parse_scheduled_points,
+)
 from tcu.strategies.registry import STRATEGY_NAMES
 
 #: operating points of the identification mode
@@ -40,6 +46,17 @@ def build_parser() -> argparse.ArgumentParser:
         "tcu/data/spc_predictor.npz; make another with bench identify --out FILE)",
     )
     parser.add_argument(
+        "--gear-scheduled",
+        nargs="?",
+        const=",".join(OPERATING_POINTS),
+        default=None,
+        metavar="POINTS",
+        help="imsr: the torque MPC uses the predictors of the gear the driveline is in "
+        "(source gear in unload, target gear in recovery) from a gear-scheduled file, for "
+        f"these operating points (default {','.join(OPERATING_POINTS)}); without the "
+        "option: the reference gear's (5th) in every gear (docs/imsr.md)",
+    )
+    parser.add_argument(
         "--command-source",
         action="append",
         metavar="NODE",
@@ -57,6 +74,9 @@ def build_parser() -> argparse.ArgumentParser:
                        help="seed of the excitation (default 0)")
     ident.add_argument("--excite-duration", type=float, default=4.0, metavar="S",
                        help="length of the excitation, s (default 4)")
+    ident.add_argument("--excite-gear", type=int, default=None, metavar="N",
+                       help="gear of the experiment, at the speed that keeps the point's "
+                       "input shaft speed (default: the point's own, 5th)")
     add_bus_arguments(parser)
     return parser
 
@@ -71,6 +91,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             parser.error(f"unknown node {unknown[0]!r}; valid: {', '.join(contract.node_address)}")
     if args.predictor is not None and args.strategy != "imsr":
         parser.error("--predictor is for --strategy imsr")
+    try:
+        scheduled = parse_scheduled_points(args.gear_scheduled)
+    except ValueError as exc:
+        parser.error(str(exc))
+    if scheduled and args.strategy != "imsr":
+        parser.error("--gear-scheduled is for --strategy imsr")
     if args.strategy == "imsr" and args.excite is None:
         try:  # checked before the bus opens; imsr without its MPC would not be imsr
             load_predictors(args.predictor)
@@ -81,13 +107,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.excite is not None:
         if not (math.isfinite(args.excite_duration) and args.excite_duration > 0.0):
             parser.error(f"--excite-duration must be > 0 s, not {args.excite_duration:g}")
-        core = ExcitationCore.at(args.excite, args.excite_duration, args.excite_seed)
+        top = TcuParams().plant.gearbox.top_gear
+        if args.excite_gear is not None and not 1 <= args.excite_gear <= top:
+            parser.error(f"--excite-gear must be 1..{top}, not {args.excite_gear}")
+        core = ExcitationCore.at(args.excite, args.excite_duration, args.excite_seed,
+                                 gear=args.excite_gear)
+    elif args.excite_gear is not None:
+        parser.error("--excite-gear is for --excite")
     node = TcuNode(
         contract,
         args.strategy,
         command_sources=args.command_source,
         predictor=args.predictor,
         core=core,
+        gear_scheduled=scheduled,
     )
     status, _ = run_node("tcu", contract, node, args, master=False)
     return status

@@ -35,6 +35,12 @@ from dataclasses import dataclass, field, replace
 from dbc.enums import ClutchState, DriveMode, EngagedGear, FailReason, Phase, RunState, StrategyId
 from tcu.admission import Admission, AdmissionInputs, admit
 from tcu.blocks import clamp
+from tcu.mass_grade import (
+    MassGradeCalibration,
+    MassGradeEstimate,
+    MassGradeEstimator,
+    longitudinal_sample,
+)
 from tcu.params import TcuParams
 from tcu.sequencer import (
     SHIFT_PHASES,
@@ -135,6 +141,8 @@ class TcuOutputs:
     actual_ratio: float = 0.0
     #: Time marks of the current shift, or of the last one.
     marks: ShiftMarks = field(default_factory=ShiftMarks)
+    # TCU_VEH: the mass and grade estimate (tcu.mass_grade), ``None`` before the first tick
+    vehicle: MassGradeEstimate | None = None
 
 
 class TcuCore:
@@ -143,6 +151,7 @@ class TcuCore:
     :param params: TCU parameters (defaults if ``None``).
     :param strategy_name: one of :data:`tcu.strategies.registry.STRATEGY_NAMES`.
     :param strategy: a prebuilt strategy, run instead of ``strategy_name``'s.
+    :param mass_grade: calibration of the mass and grade estimator (default if ``None``).
     :raises tcu.strategies.registry.StrategyUnavailableError: for an unknown strategy.
     """
 
@@ -151,8 +160,13 @@ class TcuCore:
         params: TcuParams | None = None,
         strategy_name: str = "pid",
         strategy: Strategy | None = None,
+        mass_grade: MassGradeCalibration | None = None,
     ) -> None:
         self.params = params or TcuParams()
+        #: mass and grade from the bus while driving; held during shifts
+        self.estimator = MassGradeEstimator(
+            self.params.plant.vehicle, self.params.plant.gearbox.wheel_radius_m, mass_grade
+        )
         #: a prebuilt strategy (e.g. imsr with another predictor file) wins over the name
         self.strategy = (
             strategy if strategy is not None else make_strategy(strategy_name, self.params)
@@ -165,6 +179,7 @@ class TcuCore:
     def reset(self) -> None:
         """Back to the start-up state (IDLE, no shift, log cleared)."""
         self.supervisor.reset()
+        self.estimator.reset()
         self.phase = Phase.IDLE
         self._phase_start_ms = 0
         self._last_ms: int | None = None
@@ -184,6 +199,11 @@ class TcuCore:
         self._aborts_in_row = 0
         self._lockout_gear: int | None = None
         self._log.clear()
+
+    @property
+    def shift_context(self) -> ShiftContext | None:
+        """The running shift's context (``None`` outside a shift)."""
+        return self._context
 
     @property
     def shift_log(self) -> tuple[ShiftRecord, ...]:
@@ -208,6 +228,10 @@ class TcuCore:
         else:
             self._valid_since_ms = None
         valid_for = 0 if self._valid_since_ms is None else now_ms - self._valid_since_ms
+        # from decoded feedback only, gated off outside IDLE: held through a shift
+        self.estimator.update(
+            now_ms, longitudinal_sample(inputs, p, shifting=self.phase is not Phase.IDLE)
+        )
 
         current_gear = inputs.gear_code if 1 <= inputs.gear_code <= 8 else 0
         shifting = self.phase in SHIFT_PHASES
@@ -323,6 +347,7 @@ class TcuCore:
             target_gear=requested,
             t0_ms=now_ms,
             engine_running_at_start=engine_running(inputs, self.params),
+            vehicle=self.estimator.estimate,
         )
         self._marks = ShiftMarks()
         self._abort_reason = FailReason.NONE
@@ -498,6 +523,7 @@ class TcuCore:
             current_gear=current_gear,
             actual_ratio=ratio,
             marks=self._marks,
+            vehicle=self.estimator.estimate,
         )
 
 

@@ -18,6 +18,12 @@ predictor of the IMSR torque MPC from the log (:mod:`bench.identify`).
   inputs at once, independent seeds. Slipping, the slip is an integrator: a slow
   proportional loop on the engine torque holds it around its operating point (closed
   loop; the excitation dominates it, so the data stay informative).
+* Gear (``tcu --excite POINT --excite-gear N``, :func:`point_in_gear`): the same point
+  in another gear at the vehicle speed that gives the same input shaft speed (40 km/h x
+  i_5 / i_N), so the engine works where it does in 5th and only the driveline the
+  clutch and the EM see changes (its inertia and the shuffle of the low gears). The
+  torque MPC uses the predictors of the gear its driveline is in
+  (:mod:`tcu.imsr.torque_mpc`).
 * Timing: from the first tick, ``release_ms`` with the clutch open and the engine at its
   centre torque (the engine, started locked to the input shaft, falls behind it), then
   the operating point without excitation until ``settle_ms``, then ``duration_s`` of
@@ -29,6 +35,7 @@ them as in normal operation).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,6 +44,7 @@ import numpy as np
 
 from dbc.enums import ClutchMode, EmMode, EngineOverrideMode
 from tcu.core import TcuOutputs
+from tcu.params import GearboxNominal
 from tcu.signals import ActuatorCommands, TcuInputs
 
 RAD_S_PER_RPM = math.pi / 30.0
@@ -87,6 +95,26 @@ EXPERIMENTS = {
                            slip_ref_rad_s=20.0, release_ms=100, settle_ms=600),
     "locked": OperatingPoint("locked", 5, 40.0, 350.0, 1500.0, 150.0, 150.0, 0.0, 150.0),
 }
+
+
+def point_in_gear(point: OperatingPoint, gear: int, gearbox: GearboxNominal | None = None
+                  ) -> OperatingPoint:
+    """``point`` moved to ``gear`` at the vehicle speed that keeps its input shaft speed:
+    ``v_N = v i_point / i_N``, km/h rounded to 0.1 (the plant's setting); the torques and
+    amplitudes are the point's.
+
+    :param point: an operating point (:data:`EXPERIMENTS`).
+    :param gear: gear 1..top.
+    :param gearbox: ratios (default: the nominal ones).
+    :raises ValueError: a gear out of range.
+    """
+    g = gearbox or GearboxNominal()
+    if not 1 <= gear <= g.top_gear:
+        raise ValueError(f"gear must be 1..{g.top_gear}, not {gear!r}")
+    if gear == point.gear:
+        return point
+    speed = round(point.speed_kmh * g.ratio(point.gear) / g.ratio(gear), 1)
+    return dataclasses.replace(point, gear=gear, speed_kmh=speed)
 
 
 def excitation_levels(seed: int, samples: int, holds: Sequence[int] = HOLD_SAMPLES
@@ -143,15 +171,18 @@ class ExcitationCore:
         self._start_ms: int | None = None
 
     @classmethod
-    def at(cls, point: str, duration_s: float, seed: int, sample_ms: int = 5) -> ExcitationCore:
-        """The experiment at one of :data:`EXPERIMENTS` by name.
+    def at(cls, point: str, duration_s: float, seed: int, sample_ms: int = 5,
+           gear: int | None = None) -> ExcitationCore:
+        """The experiment at one of :data:`EXPERIMENTS` by name, in ``gear``
+        (:func:`point_in_gear`; ``None``: the point's own gear, 5th).
 
         :raises KeyError: for an unknown operating point (the message names the valid ones).
-        :raises ValueError: see the class.
+        :raises ValueError: see the class; a gear out of range.
         """
         if point not in EXPERIMENTS:
             raise KeyError(f"unknown operating point {point!r}; valid: {', '.join(EXPERIMENTS)}")
-        return cls(EXPERIMENTS[point], duration_s, seed, sample_ms)
+        op = EXPERIMENTS[point]
+        return cls(op if gear is None else point_in_gear(op, gear), duration_s, seed, sample_ms)
 
     @property
     def end_ms(self) -> int:

@@ -139,7 +139,8 @@ class TorqueMpcCalibration:
     #: locked point's input-torque fit is 77 %, the slipping point's 99.7 %).
     increment_weights: tuple[float, float, float] = (100.0, 10.0, 10.0)
     #: Jerk bound, m/s^3, and the nominal vehicle mass it is converted with [N]
-    #: (Table 2: 25 t).
+    #: (Table 2: 25 t) until the TCU's mass estimate has converged (tcu.mass_grade;
+    #: then the estimate at t0, ``torque_mpc.shift_mass_kg``).
     jerk_limit_m_s3: float = 5.0
     nominal_mass_kg: float = 25_000.0
     #: Band of the input torque around its rate-limited reference (eq. 15 y bounds), Nm.
@@ -157,6 +158,131 @@ class TorqueMpcCalibration:
     #: and the clutch locks (an exponential to zero would only approach it): 2 rad/s,
     #: 19 rpm, a tenth of the slip the clutch ECU reports as slipping.
     lock_overshoot_rad_s: float = 2.0
+    #: rho of the exact L1 penalty on the input-torque band's slacks
+    #: (:mod:`tcu.imsr.mpc`), cost per scaled unit (100 Nm) outside the band on one
+    #: horizon step. Exact (the soft QP returns the hard optimum whenever that exists)
+    #: once rho exceeds the hard QP's largest Lagrange multiplier of a band row, the
+    #: cost saved per 100 Nm the band is widened: over every sample of a bench-accel +
+    #: bench-decel imsr run whose hard QP was feasible (857 of 1317; the other 460 had
+    #: no hard solution) the largest was 696, p99 24, 3 above 100, so 1000 covers
+    #: them all. In physical terms 1 Nm over the band on one step costs 10, as much as
+    #: a 316 Nm input-torque error on one step (torque weight 1 per (100 Nm)^2): the
+    #: MPC leaves the band only where it cannot stay in it.
+    slack_penalty: float = 1000.0
+    #: Quadratic weight beside it, cost per (100 Nm)^2 (``w/2 s^2``). It keeps the
+    #: penalty exact (zero gradient at s = 0) and makes the QP strongly convex in the
+    #: slacks, on which OSQP (ADMM) converges faster: replayed on the 1317 QPs of the
+    #: run above with the budget below, OSQP's first move against the converged
+    #: solution is off by p90 3.5 Nm, p99 89 Nm with it, 28 / 140 Nm without (150
+    #: iterations); the budget is hit 170 times against 333. Where the band cannot be
+    #: held, 100 spreads the violation: a step 100 Nm out costs 50 more than rho alone
+    #: would charge.
+    slack_weight: float = 100.0
+    #: OSQP's absolute and relative tolerance, scaled units (0.1 Nm, 0.01 rad/s):
+    #: below the bus resolution of the commands (0.1 Nm on MG1_CMD, 3 Nm on TSC1).
+    qp_eps: float = 1e-3
+    #: OSQP's iteration budget per sample, the real-time budget of the one QP: an
+    #: iteration of this 40-variable, 90-row QP costs 1.5-4 us on the build machine
+    #: (the spread is its load: about 10 us under the heaviest), so 100 are 0.15-0.4
+    #: ms, which with building the QP (~0.05 ms) and the rest of the tick (~0.1 ms)
+    #: fits the 1 ms tick on a machine that is not overloaded. Replayed on the 1317
+    #: QPs of the run above against their converged solutions (first move): 75
+    #: iterations p90 19 Nm, max 368 Nm, and in closed loop bench-accel's 1->2
+    #: recovery went into a 20 ms limit cycle of the EM request (3 -> 303 -> 600 ->
+    #: 300 Nm) and timed out; 100: p90 12 Nm, p99 113 Nm, budget hit by 327; 150: p90
+    #: 3.5 Nm, p99 89 Nm, 170 hits, with bench-accel and bench-decel's shift figures
+    #: within a few % of 100's (docs/imsr.md). At the budget the iterate is used; the
+    #: next sample starts from it (warm start).
+    qp_max_iter: int = 100
+    #: The operating points (``slip``, ``locked``) whose predictor is the one of the
+    #: gear the driveline is in (the source gear in unload, the target gear in
+    #: recovery) when the predictor file has it (format 2, :mod:`tcu.predictor`;
+    #: ``tcu --gear-scheduled [POINTS]``, ``bench run --gear-scheduled [POINTS]``); the
+    #: others use the file's reference gear's (5th). Off (empty) by default: measured on
+    #: bench-accel, bench-decel, sim1 and sim2 it helps some shifts and hurts others
+    #: (docs/imsr.md, issue 15 item 2), so the default is 5th's predictors in every
+    #: gear, the behaviour before it. A format-1 file has one gear's only, used in every
+    #: gear either way.
+    gear_scheduled: tuple[str, ...] = ()
+    #: With ``gear_scheduled``: a gear's predictor of an operating point is used only
+    #: if its experiment held the intended regime (slipping with the engine above the
+    #: input, or locked) in at least this share of its samples (the file's
+    #: ``share_in_regime``), else the reference gear's. The slipping experiment does
+    #: not hold its regime in 1st and 2nd (41 % and 93 %: the driveline swings the
+    #: input shaft through the engine speed), and a predictor of data from two regimes
+    #: predicts neither (held-out slip fit -890 % and -14 %).
+    min_share_in_regime: float = 0.99
+
+
+@dataclass(frozen=True, slots=True)
+class EngineMatchCalibration:
+    """Engine speed matched by TSC1 speed control while the clutch is open
+    (:mod:`tcu.imsr.engine_match`) [C].
+
+    The expected phase durations place the moment the clutch will close, for the speed
+    request's prediction ``i (n_out + n_out' t_close)``: the imsr figures of
+    bench-accel, bench-decel and sim1 before this feature (pickup 45-100 ms, median
+    45; synchronization 6-56, median 41; engage 44-49), and 20 ms for the recovery to
+    close the clutch on a matched engine (its hydraulic dead time and lag). A wrong
+    guess costs little: the vehicle's deceleration with the torque off is below
+    1 m/s^2 on the bench's grades, 20 ms of it is 0.5 rpm at the output shaft.
+    """
+
+    enabled: bool = True
+    pickup_ms: int = 45
+    sync_ms: int = 40
+    engage_ms: int = 45
+    close_ms: int = 20
+    #: Window of the least-squares slope of the output (input) shaft speed, ms: two
+    #: shuffle half-periods of the high gears (0.23 s period in 4th), long enough that
+    #: the 0.125 rpm quantization and the 10 ms EMT_SENS2 cycle average out.
+    slope_window_ms: int = 60
+    #: Recovery: the clutch starts to close once |engine - input speed| is below this,
+    #: rpm (friction of the rest ``~ capacity * slip * t``: 300 Nm at 3 rad/s for 20 ms
+    #: is 18 J), or after ``close_after_ms`` in any case (the governor cannot reach the
+    #: speed: the clutch then pulls the engine, as without matching). On upshifts the
+    #: engine falls on its drag alone (about 1100 rpm/s), so the wait trades time for
+    #: friction: 150 ms gave bench-accel 92.8 % less friction than none but 10-40 ms
+    #: more than pid from 4->5 up; 100 ms gives 90.4 % and no shift slower than pid;
+    #: 90 ms 89.7 % (docs/imsr.md).
+    close_slip_rpm: float = 30.0
+    #: Recovery: within this slip the EM's torque is held until the clutch is locked,
+    #: rpm (the input shaft's swing when the EM torque rises, some 70 rpm in 4th, would
+    #: take the input away from a nearly matched engine).
+    hold_slip_rpm: float = 100.0
+    close_after_ms: int = 100
+    #: The same after the recovery has cranked the engine (EV to hybrid, sim1), ms: the
+    #: fired engine runs up under its governor at full torque, and closing on a run-up
+    #: still 100 rpm short locks with a jerk (sim1: 11.9 m/s^3 with 100 ms, 8.7 with 150).
+    close_after_crank_ms: int = 150
+    #: Capacity ramp of the closing, Nm/s: 0.5 kNm in 25 ms, the clutch's own lag;
+    #: the matched engine needs little torque to lock.
+    close_rate_nm_s: float = 20_000.0
+    #: Start capacity of the closing, Nm (just above the clutch's 5 Nm open threshold).
+    close_start_nm: float = 30.0
+    #: Unload: shortest engine envelope when the EM takes its torque over, ms (the
+    #: ramps of ``none`` in the high gears, 50 ms: the engine's 20 ms delay and 20 ms
+    #: lag then still smooth its fall).
+    engine_unload_min_ms: float = 50.0
+    #: Unload: the clutch stays locked with this static reserve over the engine torque
+    #: until the engine's torque is below ``unload_open_torque_nm``, then opens at
+    #: once, Nm. The reserve is the engine's inertia torque in the low gears' tip-out
+    #: release: the input shaft decelerates by some 330 rad/s^2 (2nd gear, bench-accel
+    #: 2->3), J_e 1.52 kg m^2 times that is 500 Nm; with less the clutch breaks away
+    #: and the release slips it by 200 rpm under hundreds of Nm (some 700 J).
+    unload_reserve_nm: float = 500.0
+    unload_open_torque_nm: float = 40.0
+    #: Recovery, locked: the engine's torque ramp as a multiple of the jerk bound's
+    #: input torque rate. After a matched lock the EM carries the input torque (up to
+    #: its limit) and hands it back while the engine rises: the engine may rise by the
+    #: input torque's rate plus the EM's fall, which the MPC keeps the input torque
+    #: within (1.5: the EM's 360 Nm share of 600 given back over the engine's ramp).
+    handover_rate_factor: float = 1.5
+    #: Largest vehicle acceleration magnitude in the speed prediction, m/s^2: the
+    #: bench's steepest grade, 8 deg, with the torque off is 1.4 m/s^2; a shaft rate
+    #: beyond it is the driveline shuffle (the output shaft swings by +-50 rpm in the
+    #: low gears' unload), not the vehicle.
+    max_acceleration_m_s2: float = 1.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -168,6 +294,7 @@ class ImsrParams:
     smc: SmcCalibration = field(default_factory=SmcCalibration)
     sync: SyncLqCalibration = field(default_factory=SyncLqCalibration)
     torque_mpc: TorqueMpcCalibration = field(default_factory=TorqueMpcCalibration)
+    engine_match: EngineMatchCalibration = field(default_factory=EngineMatchCalibration)
     #: Predictor file of the torque MPC; ``None``: the shipped
     #: ``tcu/data/spc_predictor.npz`` (:func:`tcu.predictor.load_predictors`).
     predictor_path: str | None = None

@@ -3,8 +3,8 @@
 Consumes EEC1, MG1_STAT, CLU_STAT, EMT_SENS1, EMT_SENS2, LMC_STAT, BMS_STAT
 (plant feedback), TC1 and BENCH_CTRL (the bench's requests, accepted only from
 their configured source addresses: the DBC's senders unless told otherwise);
-sends TSC1, MG1_CMD, CLU_CMD, SAC_CMD, ETC1, ETC2 and TCU_STAT at their cycle
-times, TCU_STAT also at once on every phase change.
+sends TSC1, MG1_CMD, CLU_CMD, SAC_CMD, ETC1, ETC2, TCU_STAT and TCU_VEH (the mass and
+grade estimate) at their cycle times, TCU_STAT also at once on every phase change.
 
 Each 1 ms tick: the latest accepted signals and the message health become
 :class:`TcuInputs` (:func:`inputs_from_bus`, pure), the core computes the
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections.abc import Collection, Mapping
 from typing import Protocol
 
@@ -34,6 +35,7 @@ from dbc.enums import (
     DriveMode,
     InhibitRequest,
     J1939Engaged,
+    MassEstimateState,
     OverridePriority,
     Phase,
     RunState,
@@ -44,9 +46,9 @@ from dbc.enums import (
 )
 from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
-from dbc.runtime import BusReport, CanNode
+from dbc.runtime import BusReport, CanNode, StepTimes
 from tcu.core import TcuCore, TcuOutputs
-from tcu.imsr_params import ImsrParams
+from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.params import TcuParams
 from tcu.signals import TcuInputs
 from tcu.strategies import imsr
@@ -70,6 +72,7 @@ GROUPS = {
     "clutch_valid": ("CLU_STAT",),
     "actuator_valid": ("EMT_SENS1",),
     "gearbox_valid": ("EMT_SENS2",),
+    "vehicle_valid": ("LMC_STAT",),
     "bench_valid": ("TC1", "BENCH_CTRL"),
 }
 FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender, conflict) is reported this long
@@ -77,6 +80,16 @@ FAULT_HOLD_MS = 1000  # a node-detected fault (E2E, foreign sender, conflict) is
 
 def _gear(value: float) -> int:
     return round(value)
+
+
+class _NeverSeen(dict[str, float]):
+    """The signals of a message never received: 0.0 for every name."""
+
+    def __missing__(self, key: str) -> float:
+        return 0.0
+
+
+_NONE: Mapping[str, float] = _NeverSeen()
 
 
 def inputs_from_bus(
@@ -94,43 +107,51 @@ def inputs_from_bus(
     :param alive: message name -> alive now (message health).
     """
 
-    def sig(message: str, signal: str, default: float = 0.0) -> float:
-        values = latest.get(message)
-        return default if values is None else float(values[signal])
-
-    valid = {flag: all(alive.get(m, False) for m in messages) for flag, messages in GROUPS.items()}
+    # one look-up per message, not per signal (the hot path: every tick); a message
+    # never seen gives 0.0 for each of its signals
+    eec1 = latest.get("EEC1") or _NONE
+    mg1 = latest.get("MG1_STAT") or _NONE
+    clu = latest.get("CLU_STAT") or _NONE
+    sens1 = latest.get("EMT_SENS1") or _NONE
+    sens2 = latest.get("EMT_SENS2") or _NONE
+    lmc = latest.get("LMC_STAT") or _NONE
+    bms = latest.get("BMS_STAT") or _NONE
+    tc1 = latest.get("TC1") or _NONE
+    ctrl = latest.get("BENCH_CTRL") or _NONE
+    get = alive.get
+    valid = {flag: all(get(m, False) for m in messages) for flag, messages in GROUPS.items()}
     engine_torque = percent_torque_nm(
-        sig("EEC1", "ActualEngPercentTorque"),
-        sig("EEC1", "ActlEngPrcntTorqueHighRes"),
+        float(eec1["ActualEngPercentTorque"]),
+        float(eec1["ActlEngPrcntTorqueHighRes"]),
         reference_torque_nm,
     )
     return TcuInputs(
-        engine_speed_rpm=sig("EEC1", "EngSpeed"),
+        engine_speed_rpm=float(eec1["EngSpeed"]),
         engine_torque_nm=engine_torque,
-        em_speed_rpm=sig("MG1_STAT", "Mg1Speed"),
-        em_torque_nm=sig("MG1_STAT", "Mg1TorqueActual"),
-        clutch_force_n=sig("CLU_STAT", "CluForceActual"),
-        clutch_capacity_nm=sig("CLU_STAT", "CluCapacityActual"),
-        clutch_state=ClutchState(int(sig("CLU_STAT", "CluState"))),
-        shift_motor_angle_rad=sig("EMT_SENS1", "SacMotorAngle"),
-        shift_motor_speed_rad_s=sig("EMT_SENS1", "SacMotorSpeed"),
-        shift_motor_current_a=sig("EMT_SENS1", "SacMotorCurrent"),
-        input_shaft_speed_rpm=sig("EMT_SENS2", "InputShaftSpeed"),
-        output_shaft_speed_rpm=sig("EMT_SENS2", "OutputShaftSpeed"),
-        sleeve_position_mm=sig("EMT_SENS2", "SleevePosition"),
-        gear_code=_gear(sig("EMT_SENS2", "EngagedGear")),
-        vehicle_speed_kmh=sig("LMC_STAT", "VehicleSpeed"),
-        battery_soc_pct=sig("BMS_STAT", "BatterySoc"),
-        battery_charge_limit_w=sig("BMS_STAT", "BatteryChargePowerLimit") * 1e3,
-        battery_discharge_limit_w=sig("BMS_STAT", "BatteryDischargePowerLimit") * 1e3,
-        requested_gear=_gear(sig("TC1", "TransRequestedGear")),
-        shift_inhibit=int(sig("TC1", "TransGearShiftInhibitRequest"))
+        em_speed_rpm=float(mg1["Mg1Speed"]),
+        em_torque_nm=float(mg1["Mg1TorqueActual"]),
+        clutch_force_n=float(clu["CluForceActual"]),
+        clutch_capacity_nm=float(clu["CluCapacityActual"]),
+        clutch_state=ClutchState(int(float(clu["CluState"]))),
+        shift_motor_angle_rad=float(sens1["SacMotorAngle"]),
+        shift_motor_speed_rad_s=float(sens1["SacMotorSpeed"]),
+        shift_motor_current_a=float(sens1["SacMotorCurrent"]),
+        input_shaft_speed_rpm=float(sens2["InputShaftSpeed"]),
+        output_shaft_speed_rpm=float(sens2["OutputShaftSpeed"]),
+        sleeve_position_mm=float(sens2["SleevePosition"]),
+        gear_code=_gear(float(sens2["EngagedGear"])),
+        vehicle_speed_kmh=float(lmc["VehicleSpeed"]),
+        battery_soc_pct=float(bms["BatterySoc"]),
+        battery_charge_limit_w=float(bms["BatteryChargePowerLimit"]) * 1e3,
+        battery_discharge_limit_w=float(bms["BatteryDischargePowerLimit"]) * 1e3,
+        requested_gear=_gear(float(tc1["TransRequestedGear"])),
+        shift_inhibit=int(float(tc1["TransGearShiftInhibitRequest"]))
         == InhibitRequest.INHIBIT_ENABLED,
-        disengage_request=int(sig("TC1", "DisengageDrivelineRequest"))
+        disengage_request=int(float(tc1["DisengageDrivelineRequest"]))
         == DisengageRequest.DISENGAGE,
-        drive_mode_request=DriveMode(int(sig("BENCH_CTRL", "DriveModeReq"))),
-        driver_torque_demand_nm=sig("BENCH_CTRL", "DriverTorqueDemand"),
-        run_state=RunState(int(sig("BENCH_CTRL", "BenchRunState"))),
+        drive_mode_request=DriveMode(int(float(ctrl["DriveModeReq"]))),
+        driver_torque_demand_nm=float(ctrl["DriverTorqueDemand"]),
+        run_state=RunState(int(float(ctrl["BenchRunState"]))),
         e2e_error=e2e_error,
         foreign_source=foreign_source,
         address_conflict=address_conflict,
@@ -154,6 +175,8 @@ class TcuNode(CanNode):
         the DBC's senders, the bench).
     :param predictor: imsr only: the subspace predictor file (default: the shipped one).
     :param core: run this instead of the shift control (identification mode).
+    :param gear_scheduled: imsr only: the operating points whose predictors are the
+        driveline's gear's (``TorqueMpcCalibration.gear_scheduled``; empty: 5th's).
     :raises ValueError: for a strategy that is not available.
     """
 
@@ -165,6 +188,7 @@ class TcuNode(CanNode):
         command_sources: Collection[str] | None = None,
         predictor: str | None = None,
         core: Core | None = None,
+        gear_scheduled: tuple[str, ...] = (),
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(
@@ -176,8 +200,10 @@ class TcuNode(CanNode):
         super().__init__(contract, ["TCU"], CONSUMES, allowed_senders=allowed)
         self.strategy = strategy
         built = None
-        if strategy == "imsr" and predictor is not None:
-            built = imsr.build(params or TcuParams(), ImsrParams(predictor_path=predictor))
+        if strategy == "imsr" and (predictor is not None or gear_scheduled):
+            mpc_cal = dataclasses.replace(TorqueMpcCalibration(), gear_scheduled=gear_scheduled)
+            built = imsr.build(params or TcuParams(),
+                               ImsrParams(predictor_path=predictor, torque_mpc=mpc_cal))
         self.core: Core = core if core is not None else TcuCore(params, strategy, strategy=built)
         self.reference_torque_nm = contract.reference_torque_nm()
         self._latest: dict[str, Mapping[str, float]] = {}
@@ -201,6 +227,8 @@ class TcuNode(CanNode):
         #: since when (ms) BENCH_CTRL has said the run is running; ``None`` while not
         self._running_since_ms: int | None = None
         self._tc1_ms: int | None = None  # when the latest TC1 arrived
+        #: CPU time of every step (the stats file's ``step_cpu_ms``, under every clock)
+        self.step_cpu = StepTimes()
 
     def on_message(self, frame: Decoded, now_ms: int) -> None:
         self._latest[frame.name] = frame.signals
@@ -271,6 +299,13 @@ class TcuNode(CanNode):
         return now_ms <= self._conflict_fault_until, now_ms <= self._second_controller_until
 
     def step(self, tick: int) -> list[can.Message]:
+        """One tick of the TCU, its CPU time counted in :attr:`step_cpu`."""
+        start = time.thread_time()
+        frames = self._step(tick)
+        self.step_cpu.add(time.thread_time() - start)
+        return frames
+
+    def _step(self, tick: int) -> list[can.Message]:
         health = self.parser.health
         alive = {name: health.alive(name, tick) for name in CONSUMES}
         health.check(tick)  # counts timeouts
@@ -385,5 +420,18 @@ class TcuNode(CanNode):
                 "TcuFltSafeState": int(f.safe_state),
                 "TcuFailReason": int(o.fail_reason),
                 "TcuFltAddressConflict": int(f.address_conflict),
+            }
+        if name == "TCU_VEH":
+            v = o.vehicle
+            if v is None:
+                return {"EstVehicleMass": 0, "EstRoadGrade": 0.0, "EstMassStd": 40950,
+                        "EstState": int(MassEstimateState.NOMINAL)}
+            return {
+                "EstVehicleMass": min(max(v.mass_kg, 0.0), 65535.0),
+                "EstRoadGrade": min(max(v.grade_deg, -45.0), 45.0),
+                "EstMassStd": min(v.mass_std_kg, 40950.0),
+                "EstState": int(
+                    MassEstimateState.CONVERGED if v.converged else MassEstimateState.NOMINAL
+                ),
             }
         raise KeyError(f"the TCU does not send {name}")

@@ -225,6 +225,33 @@ class ClutchNominal:
 
 
 @dataclass(frozen=True, slots=True)
+class VehicleNominal:
+    """Road load of eq. 6 and the inertias behind the gearbox output [N]: what the
+    mass and grade estimator (:mod:`tcu.mass_grade`) subtracts as known. The mass and
+    the grade are what it estimates (the plant may run with any)."""
+
+    #: g [N] (Table 2: 9.8 m/s^2).
+    gravity_m_s2: float = 9.8
+    #: f, C_D, A_f, rho [N] (Table 2).
+    rolling_resistance: float = 0.004
+    drag_coefficient: float = 0.5
+    frontal_area_m2: float = 6.5
+    air_density_kg_m3: float = 1.2258
+    #: All wheels [N] (plant: 10 wheels at 16 kg m^2): 574 kg of equivalent mass.
+    wheel_inertia_kg_m2: float = 160.0
+    #: Gearbox output (main) shaft [N].
+    output_inertia_kg_m2: float = 0.2
+
+    def aero_drag_n(self, speed_m_s: float) -> float:
+        """Aerodynamic drag 0.5 C_D A_f rho V |V|, N.
+
+        :param speed_m_s: vehicle speed.
+        """
+        return (0.5 * self.drag_coefficient * self.frontal_area_m2 * self.air_density_kg_m3
+                * speed_m_s * abs(speed_m_s))
+
+
+@dataclass(frozen=True, slots=True)
 class PlantNominal:
     """All nominal plant knowledge of the TCU."""
 
@@ -234,6 +261,7 @@ class PlantNominal:
     engine: EngineNominal = field(default_factory=EngineNominal)
     electric_machine: ElectricMachineNominal = field(default_factory=ElectricMachineNominal)
     clutch: ClutchNominal = field(default_factory=ClutchNominal)
+    vehicle: VehicleNominal = field(default_factory=VehicleNominal)
 
 
 # --------------------------------------------------------------------------- sequencer

@@ -11,12 +11,18 @@ as the TCU loads it.
   acceleration follows it through the driveline; the TCU has no acceleration signal on
   the bus, DAQ is the bench's).
 * One predictor per operating point (``slip``, ``locked``), sample time 5 ms (the MPC's,
-  :class:`tcu.imsr_params.TorqueMpcCalibration`).
+  :class:`tcu.imsr_params.TorqueMpcCalibration`), and per gear (format 2): the vehicle
+  inertia the clutch and the EM see scales with the ratio squared, and the low gears'
+  driveline shuffle is slow and large, so a predictor identified in 5th predicts the
+  slip of other gears badly (docs/imsr.md, issue 15 item 2).
 
-The file (``.npz``) holds ``<op>_l_w``, ``<op>_l_u`` and a JSON metadata string
-``meta`` (horizons, sample time, scaling, operating points, fits, data source, date,
-command). :func:`load_predictors` reads it; :func:`default_predictor_path` is the
-shipped ``tcu/data/spc_predictor.npz``.
+Format 1 (one gear): ``<op>_l_w``, ``<op>_l_u`` and a JSON metadata string ``meta``
+(horizons, sample time, scaling, operating points, fits, data source, date, command);
+its predictors serve every gear. Format 2 (gear-scheduled): ``g<N>_<op>_l_w``,
+``g<N>_<op>_l_u`` for each gear of ``meta["gears"]``, and ``meta["reference_gear"]``,
+whose predictors serve a gear the file does not hold. :func:`load_predictors` reads
+both; :func:`default_predictor_path` is the shipped ``tcu/data/spc_predictor.npz``
+(format 2, gears 1..8).
 
 The file is made offline: the TCU in its identification mode (:mod:`tcu.excitation`)
 excites the plant over the bus, the bench records the log, rebuilds the samples from it
@@ -31,14 +37,18 @@ import io
 import json
 import math
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from tcu.imsr.spc import SubspacePredictor
 
-FORMAT_VERSION = 1
+#: one predictor pair for every gear
+FORMAT_SINGLE = 1
+#: one predictor pair per gear (``meta["gears"]``, ``meta["reference_gear"]``)
+FORMAT_GEARS = 2
+FORMAT_VERSION = FORMAT_GEARS
 OPERATING_POINTS = ("slip", "locked")
 INPUT_NAMES = ("engine_torque_request_nm", "clutch_capacity_request_nm", "em_torque_request_nm")
 OUTPUT_NAMES = ("clutch_slip_rad_s", "input_torque_nm")
@@ -50,6 +60,20 @@ META_KEYS = (
 )
 
 
+def parse_scheduled_points(text: str | None) -> tuple[str, ...]:
+    """``--gear-scheduled POINTS``: ``"slip,locked"`` -> ``("slip", "locked")`` (in
+    :data:`OPERATING_POINTS` order; ``None`` or empty: none).
+
+    :raises ValueError: an unknown operating point (named).
+    """
+    names = {n.strip() for n in (text or "").split(",") if n.strip()}
+    unknown = sorted(names - set(OPERATING_POINTS))
+    if unknown:
+        raise ValueError(f"--gear-scheduled: unknown operating point {unknown[0]!r}; "
+                         f"valid: {', '.join(OPERATING_POINTS)}")
+    return tuple(n for n in OPERATING_POINTS if n in names)
+
+
 def default_predictor_path() -> Path:
     """The shipped predictor file, ``tcu/data/spc_predictor.npz``."""
     return Path(__file__).resolve().parent / "data" / "spc_predictor.npz"
@@ -57,13 +81,37 @@ def default_predictor_path() -> Path:
 
 @dataclass(frozen=True)
 class PredictorSet:
-    """The loaded predictors (scaled units) with their metadata."""
+    """The loaded predictors (scaled units) with their metadata.
+
+    ``predictors`` are the reference gear's (a format-1 file's only ones); ``by_gear``
+    holds every gear of a format-2 file (empty for format 1).
+    """
 
     predictors: dict[str, SubspacePredictor]
     meta: dict[str, object]
     input_scale: np.ndarray
     output_scale: np.ndarray
     sample_ms: int
+    by_gear: dict[int, dict[str, SubspacePredictor]] = field(default_factory=dict)
+
+    def share_in_regime(self, gear: int, point: str) -> float:
+        """Share of the samples of ``gear``'s ``point`` experiment in the intended
+        regime, from the metadata (1.0 where the file does not say)."""
+        shares = self.meta.get("share_in_regime")
+        if self.by_gear and isinstance(shares, dict):
+            shares = shares.get(str(gear))
+        value = shares.get(point) if isinstance(shares, dict) else None
+        return float(value) if isinstance(value, int | float) else 1.0
+
+    @property
+    def gears(self) -> tuple[int, ...]:
+        """The gears identified in their own gear (empty: one set for every gear)."""
+        return tuple(sorted(self.by_gear))
+
+    def for_gear(self, gear: int) -> dict[str, SubspacePredictor]:
+        """The predictors of ``gear``: its own if the file has them, else the
+        reference gear's (a format-1 file: its only ones)."""
+        return self.by_gear.get(gear, self.predictors)
 
 
 class PredictorError(ValueError):
@@ -94,8 +142,9 @@ def _scale(p: Path, meta: dict[str, object], key: str, size: int) -> np.ndarray:
 
 def load_predictors(path: Path | str | None = None) -> PredictorSet:
     """Load and check a predictor file (``tcu --predictor FILE``; default: the shipped
-    one). Refused unless it is a readable ``.npz`` of this format with every metadata
-    key, matrices of the shapes its horizons give, finite values, positive scales and a
+    one), of either format (module docstring). Refused unless it is a readable ``.npz``
+    of a known format with every metadata key (format 2: its gears and reference gear),
+    matrices of the shapes its horizons give, finite values, positive scales and a
     positive sample time that is a whole number of ms.
 
     :param path: the ``.npz`` file, ``None`` for :func:`default_predictor_path`.
@@ -113,16 +162,33 @@ def load_predictors(path: Path | str | None = None) -> PredictorSet:
             m, lo = len(meta["inputs"]), len(meta["outputs"])  # type: ignore[arg-type]
             if past < 1 or future < 1 or m != len(INPUT_NAMES) or lo != len(OUTPUT_NAMES):
                 raise PredictorError(f"{p}: horizons or input/output counts out of range")
-            preds = {}
-            for name in OPERATING_POINTS:
-                l_w = _finite_array(p, data, f"{name}_l_w")
-                l_u = _finite_array(p, data, f"{name}_l_u")
-                if l_w.shape != (future * lo, past * (lo + m)) or l_u.shape != (
-                    future * lo,
-                    future * m,
-                ):
-                    raise PredictorError(f"{p}: {name} predictor has the wrong shape")
-                preds[name] = SubspacePredictor(l_w, l_u, past, future, m, lo)
+
+            def pair(prefix: str) -> dict[str, SubspacePredictor]:
+                preds = {}
+                for name in OPERATING_POINTS:
+                    l_w = _finite_array(p, data, f"{prefix}{name}_l_w")
+                    l_u = _finite_array(p, data, f"{prefix}{name}_l_u")
+                    if l_w.shape != (future * lo, past * (lo + m)) or l_u.shape != (
+                        future * lo,
+                        future * m,
+                    ):
+                        raise PredictorError(f"{p}: {prefix}{name} predictor has the wrong shape")
+                    preds[name] = SubspacePredictor(l_w, l_u, past, future, m, lo)
+                return preds
+
+            by_gear: dict[int, dict[str, SubspacePredictor]] = {}
+            if meta["format"] == FORMAT_SINGLE:
+                preds = pair("")
+            else:
+                gears, ref = meta.get("gears"), meta.get("reference_gear")
+                if (not isinstance(gears, list) or not gears
+                        or not all(isinstance(g, int) and g >= 1 for g in gears)
+                        or len(set(gears)) != len(gears)):
+                    raise PredictorError(f"{p}: gears must be a list of distinct gears >= 1")
+                if ref not in gears:
+                    raise PredictorError(f"{p}: reference_gear {ref!r} is not one of {gears}")
+                by_gear = {g: pair(f"g{g}_") for g in gears}
+                preds = by_gear[ref]  # type: ignore[index]
     except (OSError, zipfile.BadZipFile, EOFError) as exc:
         raise PredictorError(f"{p}: not a readable predictor archive ({exc})") from None
     except ValueError as exc:
@@ -142,6 +208,7 @@ def load_predictors(path: Path | str | None = None) -> PredictorSet:
         _scale(p, meta, "input_scale", m),
         _scale(p, meta, "output_scale", lo),
         sample_ms,
+        by_gear,
     )
 
 
@@ -154,9 +221,10 @@ def _metadata(p: Path, data: np.lib.npyio.NpzFile) -> dict[str, object]:
         raise PredictorError(f"{p}: metadata is not JSON ({exc.msg})") from None
     if not isinstance(meta, dict):
         raise PredictorError(f"{p}: metadata is not a JSON object")
-    if meta.get("format") != FORMAT_VERSION:
+    if meta.get("format") not in (FORMAT_SINGLE, FORMAT_GEARS):
         raise PredictorError(
-            f"{p}: predictor format {meta.get('format')!r}, expected {FORMAT_VERSION}"
+            f"{p}: predictor format {meta.get('format')!r}, expected {FORMAT_SINGLE} "
+            f"or {FORMAT_GEARS}"
         )
     missing = [k for k in META_KEYS if k not in meta]
     if missing:

@@ -31,6 +31,25 @@ from tcu.params import TcuParams
 
 
 @dataclass(frozen=True, slots=True)
+class MassGradeEstimate:
+    """The vehicle mass and road grade estimate (:mod:`tcu.mass_grade`), held while
+    gated off."""
+
+    mass_kg: float
+    grade_rad: float
+    #: The mass's standard error, kg.
+    mass_std_kg: float
+    converged: bool
+    #: RLS updates so far and the time spent gated on with excitation, s.
+    updates: int = 0
+    excited_s: float = 0.0
+
+    @property
+    def grade_deg(self) -> float:
+        return math.degrees(self.grade_rad)
+
+
+@dataclass(frozen=True, slots=True)
 class TcuInputs:
     """Decoded feedback and bench requests, in physical units (the node fills it).
 
@@ -82,6 +101,8 @@ class TcuInputs:
     clutch_valid: bool = False
     actuator_valid: bool = False
     gearbox_valid: bool = False
+    #: LMC_STAT (the wheel-based vehicle speed; only the mass estimator reads it)
+    vehicle_valid: bool = False
     bench_valid: bool = False
     # Faults the node detects (reported in TCU_STAT, not acted on by the core).
     e2e_error: bool = False
@@ -163,6 +184,9 @@ class ShiftContext:
     t0_ms: int
     #: The engine was running at t0 (its clutch has to be opened and closed again).
     engine_running_at_start: bool
+    #: The mass and grade estimate at t0 (:mod:`tcu.mass_grade`; held during the
+    #: shift), ``None`` if the core has none (a context built by hand).
+    vehicle: MassGradeEstimate | None = None
 
 
 @dataclass(frozen=True, slots=True)

@@ -51,7 +51,8 @@ re-exported here):
 * :mod:`dbc.runtime.realtime`: :class:`RealtimeLoop`;
 * :mod:`dbc.runtime.gc_policy`: the realtime loop's garbage collection in a
   tick's slack (:data:`GC_SLACK_S`, :data:`GC_OVERDUE_FACTOR`);
-* :mod:`dbc.runtime.stats`: :class:`RuntimeStats`;
+* :mod:`dbc.runtime.stats`: :class:`RuntimeStats`, :class:`StepTimes` (a node's step
+  CPU time);
 * :mod:`dbc.runtime.stop_flag`: :class:`StopFlag` (SIGINT/SIGTERM);
 * :mod:`dbc.runtime.bus_io`: the drivers' bus reads (transport errors counted,
   the process's own frames recognised).
@@ -78,7 +79,7 @@ from dbc.runtime.sim_protocol import (
     parse_session,
     session_from_env,
 )
-from dbc.runtime.stats import RuntimeStats
+from dbc.runtime.stats import RuntimeStats, StepTimes
 from dbc.runtime.stop_flag import StopFlag
 
 __all__ = [
@@ -104,6 +105,7 @@ __all__ = [
     "RuntimeStats",
     "Schedule",
     "SimState",
+    "StepTimes",
     "StopFlag",
     "default_participants",
     "new_session",

@@ -122,3 +122,39 @@ def sender(bus: can.BusABC, echo: EchoFilter) -> Callable[[can.Message], None]:
         remember(msg)
 
     return send_and_remember
+
+
+#: messages a node with a second output bus (``--daq-channel``) sends there: the
+#: plant emulator's own measurement stream to the bench (no ECU consumes it), not
+#: LMC_STAT (the TCU reads the vehicle speed in it); docs/design.md section 3
+DAQ_CHANNEL_MESSAGES = ("DAQ",)
+
+
+def daq_sender(
+    contract: Contract, send: Callable[[can.Message], None], daq_bus: can.BusABC
+) -> Callable[[can.Message], None]:
+    """``send`` (the control bus) that puts :data:`DAQ_CHANNEL_MESSAGES` on ``daq_bus``
+    instead, and a copy of every SIM_SYNC on both: the DAQ channel's own tick marker,
+    after that tick's DAQ frames there as on the control bus, so a recorder stamps the
+    DAQ channel's frames from that channel alone (its order relative to the control
+    bus is not fixed). The lockstep protocol stays on the control bus.
+    """
+    daq_ids = frozenset(
+        contract.message(name).frame_id(contract.node_address[sender_name])
+        for name in DAQ_CHANNEL_MESSAGES
+        for sender_name in contract.message(name).senders
+    )
+    sync = contract.message("SIM_SYNC")
+    sync_ids = frozenset(sync.frame_id(contract.node_address[n]) for n in sync.senders)
+    daq_send = daq_bus.send
+
+    def routed(msg: can.Message) -> None:
+        arbitration_id = msg.arbitration_id
+        if arbitration_id in daq_ids:
+            daq_send(msg)
+            return
+        send(msg)
+        if arbitration_id in sync_ids:
+            daq_send(msg)
+
+    return routed

@@ -44,6 +44,16 @@ def run_inproc(
         n.identities[0]: RuntimeStats(n.identities[0], "inproc")
         for n in [master, *[p for p, _ in participants]]
     }
+    master_stats = stats[master.identities[0]]
+    #: per participant: its receive, its stats, the others' (receive, stats), bound once
+    node_stats = [stats[node.identities[0]] for _, node, _ in sims]
+    receivers = [(node.receive, st) for (_, node, _), st in zip(sims, node_stats, strict=True)]
+    others = [
+        [(other.receive, st) for (_, other, _), st in zip(sims, node_stats, strict=True)
+         if other is not node]
+        for _, node, _ in sims
+    ]
+    master_receive = master.receive
     wall0, cpu0 = time.perf_counter(), time.process_time()
     tick = 0
     next_report = tick_every if on_tick is not None else -1
@@ -51,30 +61,31 @@ def run_inproc(
         while True:
             out = master.step(tick)
             out.append(master_sim.sync(tick, SimState.RUN))
-            stats[master.identities[0]].frames_sent += len(out)
-            for _, node, _ in sims:
-                stats[node.identities[0]].frames_received += len(out)
+            master_stats.frames_sent += len(out)
+            heard_at = tick - 1
+            for receive, st in receivers:
+                st.frames_received += len(out)
                 for msg in out:
-                    node.receive(msg, tick - 1)
-            produced: list[tuple[Node, list[can.Message]]] = []
-            for sim, node, period in sims:
+                    receive(msg, heard_at)
+            produced: list[tuple[int, list[can.Message]]] = []
+            for index, (sim, node, period) in enumerate(sims):
                 if tick % period:
                     continue
                 frames = node.step(tick)
                 frames.append(sim.ack(tick, AckKind.TICK_DONE))
-                stats[node.identities[0]].frames_sent += len(frames)
-                stats[node.identities[0]].steps += 1
-                produced.append((node, frames))
-            for sender, frames in produced:
-                stats[master.identities[0]].frames_received += len(frames)
+                st = node_stats[index]
+                st.frames_sent += len(frames)
+                st.steps += 1
+                produced.append((index, frames))
+            for index, frames in produced:
+                master_stats.frames_received += len(frames)
                 for msg in frames:
-                    master.receive(msg, tick)
-                for _, node, _ in sims:
-                    if node is not sender:
-                        stats[node.identities[0]].frames_received += len(frames)
-                        for msg in frames:
-                            node.receive(msg, tick)
-            stats[master.identities[0]].steps += 1
+                    master_receive(msg, tick)
+                for receive, st in others[index]:
+                    st.frames_received += len(frames)
+                    for msg in frames:
+                        receive(msg, tick)
+            master_stats.steps += 1
             tick += 1
             if tick == next_report:
                 assert on_tick is not None
@@ -83,13 +94,13 @@ def run_inproc(
             for s in stats.values():
                 s.ticks = tick
             if stop:
-                stats[master.identities[0]].interrupted = True
+                master_stats.interrupted = True
             if master.finished or stop or (max_ticks is not None and tick >= max_ticks):
                 # every frame of the last tick is out: tell the participants it is over
                 end = master_sim.sync(tick, SimState.END)
-                stats[master.identities[0]].frames_sent += 1
-                for _, node, _ in sims:
-                    node.receive(end, tick - 1)
+                master_stats.frames_sent += 1
+                for receive, _ in receivers:
+                    receive(end, tick - 1)
                 break
     finally:
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0

@@ -27,6 +27,7 @@ from dbc.j1939 import pgn, source_address
 from dbc.runtime.bus_io import (
     TRANSPORT_ERRORS,
     EchoFilter,
+    daq_sender,
     echoes_own_frames,
     own_addresses,
     recv_counting_errors,
@@ -84,6 +85,9 @@ class LockstepMaster:
     :param participants: DBC node name -> period in ms of every participant.
     :param timeout_s: wall time to wait for an awaited SIM_ACK.
     :param join_timeout_s: wall time for every participant to join.
+    :param daq_bus: a second output bus (``--daq-channel``): the DAQ stream goes
+        there, with a copy of each SIM_SYNC as its tick marker
+        (:func:`~dbc.runtime.bus_io.daq_sender`); never read.
     """
 
     def __init__(
@@ -97,6 +101,7 @@ class LockstepMaster:
         stop: StopFlag | None = None,
         on_tick: Callable[[int], None] | None = None,
         session: int = SESSION_UNSET,
+        daq_bus: can.BusABC | None = None,
     ) -> None:
         self.bus = bus
         self.node = node
@@ -110,6 +115,8 @@ class LockstepMaster:
         #: own frames coming back are dropped; others under our address reach the node
         self.echo = EchoFilter(echoes_own_frames(bus))
         self._send_frame = sender(bus, self.echo)
+        if daq_bus is not None:
+            self._send_frame = daq_sender(contract, self._send_frame, daq_bus)
         self.stats = RuntimeStats(node.identities[0], "lockstep")
         self._refusals = _Refusals(self.stats, node, session)
         self._due: tuple[frozenset[str], ...] | None = None  # set by run()

@@ -13,6 +13,7 @@ from dbc.j1939 import source_address
 from dbc.runtime.bus_io import (
     TRANSPORT_ERRORS,
     EchoFilter,
+    daq_sender,
     echoes_own_frames,
     own_addresses,
     sender,
@@ -40,6 +41,14 @@ class RealtimeLoop:
         before the tick is due (reading one must not make the tick late).
     :param deadline_budget_s: a tick starting later than this counts as a
         deadline miss.
+    :param max_lag_s: a tick starting later than this is not run late: the loop
+        skips to the tick now due, and every tick it skipped counts as a deadline
+        miss (``ticks_skipped``). A node on an overloaded host (a Python node at 1 kHz
+        needs most of a core) then keeps its clock on the wall clock, as an ECU's
+        task that overruns loses its activations, instead of running ticks back to
+        back seconds behind the bus: its receive stamps and time-outs stay in wall
+        milliseconds and it recovers as soon as the host does. The node's step gets
+        the jump in its tick (the TCU's core and the plant integrate over it).
     :param manage_gc: run Python's cyclic garbage collector after a tick's work
         when at least :data:`~dbc.runtime.gc_policy.GC_SLACK_S` is left before the
         next tick, at gc's own thresholds (not CPython's extra rule that holds a
@@ -70,7 +79,10 @@ class RealtimeLoop:
         drain_guard_s: float = 0.0001,
         manage_gc: bool = True,
         collect: Callable[[int], int] = gc.collect,
+        daq_bus: can.BusABC | None = None,
+        max_lag_s: float = 0.010,
     ) -> None:
+        self.max_lag_s = max_lag_s
         self.bus = bus
         self.manage_gc = manage_gc
         self.node = node
@@ -85,6 +97,8 @@ class RealtimeLoop:
         self.own = own_addresses(contract, node)
         self.echo = EchoFilter(echoes_own_frames(bus))
         self._send_frame = sender(bus, self.echo)
+        if daq_bus is not None:  # the DAQ stream on its own bus (--daq-channel)
+            self._send_frame = daq_sender(contract, self._send_frame, daq_bus)
         self.stats = RuntimeStats(node.identities[0], "realtime")
         #: the garbage collections in the slack (with ``manage_gc``)
         self.collector = SlackCollector(self.stats, clock, collect)
@@ -128,6 +142,7 @@ class RealtimeLoop:
             self._send_frame,
         )
         spin_s, budget_s, period = self.spin_s, self.deadline_budget_s, self.period_ms
+        max_lag_s = self.max_lag_s
         drain_before_s = self.drain_guard_s
         lateness = stats.lateness_s
         collect_in_slack = self.collector.collect
@@ -144,6 +159,13 @@ class RealtimeLoop:
                 while clock() < due:
                     pass
                 late = clock() - due
+                if late > max_lag_s:  # too far behind to catch up: skip to the present
+                    behind = int(late / TICK_S)
+                    tick += behind
+                    stats.ticks_skipped += behind
+                    stats.deadline_misses += behind
+                    due += behind * TICK_S
+                    late -= behind * TICK_S
                 lateness.append(late)
                 if late > TICK_S:
                     stats.overruns += 1

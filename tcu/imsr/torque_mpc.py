@@ -6,13 +6,17 @@ omega_e - omega_in, rad/s; torque at the gearbox input, Nm)``
 :mod:`bench.predictor_fit` (eq. 12-13, incremental) and the QP of eq. 14-16
 (:class:`tcu.imsr.mpc.DataDrivenMpc`):
 
-* two predictors, one per regime (the clutch torque enters the input torque with the
+* two predictors per gear, one per regime (the clutch torque enters the input torque with the
   sign of the slip, and not at all when locked): ``slip`` (identified slipping with
   the engine above the input speed) and ``locked``. Slipping with the engine below
   the input speed (an engine start, a running engine being pulled up) the same
   predictor is used with the clutch input as the *signed* clutch torque
   ``sign(slip) * capacity``: the physics is the same with the sign of that torque
-  flipped (eq. 3), the drag offsets vanish in the increments;
+  flipped (eq. 3), the drag offsets vanish in the increments. The gear is the one the
+  driveline is in: the source gear in unload, the target gear in recovery
+  (:meth:`TorqueMpc.use_gear`; a file without that gear, or
+  a point not in ``TorqueMpcCalibration.gear_scheduled``: the file's reference gear,
+  5th);
 * output 1, the slip, tracks a first-order reference to zero (the paper's output);
   output 2, the input torque, tracks a reference that moves to its end value no faster
   than the jerk bound allows, and is held by the y constraints of eq. 15 within a band
@@ -20,9 +24,11 @@ omega_e - omega_in, rad/s; torque at the gearbox input, Nm)``
 * u, delta-u bounds from the nominal limits (engine full load when running, else 0;
   EM limits at its speed and the battery's; clutch 0..max capacity);
 * the MPC runs every ``sample_ms`` (5 ms, the cycle of MG1_CMD and CLU_CMD) and holds
-  its commands in between; an unsolved QP is counted
-  (``fallbacks``) and that sample takes the command of ``none``'s ramp, which runs
-  alongside (updated on the MPC's samples).
+  its commands in between; one QP per sample, always feasible (the y bounds soft,
+  :mod:`tcu.imsr.mpc`), within a fixed iteration budget; a sample whose plan leaves the
+  band (``slack_active``) or stops at the budget (``iteration_limit``) is counted, and
+  only one without a usable iterate (``fallbacks``) takes the command of ``none``'s
+  ramp, which runs alongside (updated on the MPC's samples).
 
 Unload: engine off or clutch already open -- the EM alone, its torque to zero; engine
 connected -- engine and EM to zero on the ``locked`` predictor, the clutch capacity
@@ -41,10 +47,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode
+from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode, Phase
 from tcu.blocks import clamp
+from tcu.imsr.engine_match import EngineSpeedMatch
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
+from tcu.imsr.spc import SubspacePredictor
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
+from tcu.mass_grade import jerk_bound_mass_kg
 from tcu.params import RAD_S_PER_RPM, TcuParams
 from tcu.predictor import PredictorSet
 from tcu.ramps import TorqueRecoveryRamps, TorqueUnloadRamps
@@ -72,17 +81,35 @@ def measured_outputs(tcu: TcuInputs) -> np.ndarray:
     return np.array([slip, input_torque_estimate_nm(tcu)])
 
 
-def torque_rate_nm_s(params: TcuParams, cal: TorqueMpcCalibration, gear: int) -> float:
+def torque_rate_nm_s(
+    params: TcuParams, cal: TorqueMpcCalibration, gear: int, mass_kg: float | None = None
+) -> float:
     """Input torque rate of the jerk bound in a gear, Nm/s: ``j r_w m / (i_g i_fd)``.
+
+    ``m`` is the vehicle mass without the rotating inertias (they add 2-14 % by gear,
+    so the bound is that much tighter than ``j``).
 
     :param params: TCU parameters (ratios, wheel radius).
     :param cal: MPC calibration (jerk limit, nominal mass).
     :param gear: gear engaged (1..8; other values: the highest gear's ratio).
+    :param mass_kg: the vehicle mass to use (:func:`shift_mass_kg`); ``None``: the
+        calibration's nominal mass.
     """
     g = params.plant.gearbox
     ratio = g.ratio(gear) if 1 <= gear <= g.top_gear else g.ratios[-1]
-    return cal.jerk_limit_m_s3 * g.wheel_radius_m * cal.nominal_mass_kg / (
-        ratio * g.final_drive_ratio)
+    mass = cal.nominal_mass_kg if mass_kg is None else mass_kg
+    return cal.jerk_limit_m_s3 * g.wheel_radius_m * mass / (ratio * g.final_drive_ratio)
+
+
+def shift_mass_kg(inputs: PhaseInputs, cal: TorqueMpcCalibration) -> float:
+    """The mass of this shift's jerk bound: the TCU's estimate at t0 once it has
+    converged, else the nominal mass (``ShiftContext.vehicle.converged`` says which;
+    TCU_VEH carries it on the bus).
+
+    :param inputs: phase inputs (the shift's context).
+    :param cal: MPC calibration (the nominal mass).
+    """
+    return jerk_bound_mass_kg(inputs.context.vehicle, cal.nominal_mass_kg)
 
 
 @dataclass
@@ -90,9 +117,12 @@ class MpcStats:
     """What the torque MPC did (shared by unload and recovery)."""
 
     solves: int = 0
-    #: Samples whose QP was infeasible with the y bounds and was solved without them.
-    relaxed: int = 0
-    #: Samples whose QP was not solved at all (the ramp's command was used).
+    #: Samples whose plan leaves the input-torque band (a slack of the soft y bounds
+    #: active: the hard bounds were infeasible, or worth more than the penalty).
+    slack_active: int = 0
+    #: Samples whose QP stopped at the iteration budget (its iterate was used).
+    iteration_limit: int = 0
+    #: Samples whose QP gave no usable iterate (the ramp's command was used).
     fallbacks: int = 0
     samples_by_stage: dict[str, int] = field(default_factory=dict)
 
@@ -112,14 +142,36 @@ class TorqueMpc:
         c = self.cal
         r = np.asarray(c.increment_weights, float)
         dummy = MpcLimits(*(np.zeros(k) for k in (3, 3, 3, 3, 2, 2)))
-        self.mpcs = {
-            "slip": DataDrivenMpc(predictors.predictors["slip"],
-                                  np.array([c.slip_weight, c.torque_weight]), r, dummy,
-                                  eps=1e-3, max_iter=150),
-            "locked": DataDrivenMpc(predictors.predictors["locked"],
-                                    np.array([0.0, c.torque_weight]), r, dummy,
-                                    eps=1e-3, max_iter=150),
-        }
+        weights = {"slip": np.array([c.slip_weight, c.torque_weight]),
+                   "locked": np.array([0.0, c.torque_weight])}
+
+        def qps(preds: dict[str, SubspacePredictor]) -> dict[str, DataDrivenMpc]:
+            # only the input torque (output 2) has bounds: the slip's are infinite
+            return {stage: DataDrivenMpc(preds[stage], weights[stage], r, dummy,
+                                         slack_penalty=c.slack_penalty,
+                                         slack_weight=c.slack_weight, eps=c.qp_eps,
+                                         max_iter=c.qp_max_iter, bounded_outputs=(False, True))
+                    for stage in weights}
+
+        #: the QPs of the reference gear (a format-1 file's only ones)
+        self.reference_mpcs = qps(predictors.predictors)
+        #: gear -> its QPs (gear-scheduled files, ``cal.gear_scheduled``): the gear's
+        #: predictor of each scheduled stage whose experiment held its regime, else the
+        #: reference's
+        self.gear_mpcs: dict[int, dict[str, DataDrivenMpc]] = {}
+        unknown = set(c.gear_scheduled) - set(weights)
+        if unknown:
+            raise ValueError(f"gear_scheduled: unknown operating points {sorted(unknown)}")
+        if c.gear_scheduled:
+            for g, preds in predictors.by_gear.items():
+                ok = {stage: preds[stage] if (
+                    stage in c.gear_scheduled
+                    and predictors.share_in_regime(g, stage) >= c.min_share_in_regime)
+                      else predictors.predictors[stage] for stage in weights}
+                self.gear_mpcs[g] = qps(ok)
+        self.mpcs = self.reference_mpcs
+        #: the gear whose predictors the QPs use (``None``: the reference gear's)
+        self.gear: int | None = None
         self.past = predictors.predictors["slip"].past
         self.future = predictors.predictors["slip"].future
         self.stats = MpcStats()
@@ -127,6 +179,16 @@ class TorqueMpc:
         self._du: deque[np.ndarray] = deque(maxlen=self.past)
         self._y_last: np.ndarray | None = None
         self._u_last: np.ndarray | None = None
+
+    def use_gear(self, gear: int) -> None:
+        """The QPs of the predictors identified in ``gear`` from now on (the gear the
+        driveline is in), or the reference gear's if there are none for it.
+
+        :param gear: gear 1..8 (others: the reference gear's).
+        """
+        mpcs = self.gear_mpcs.get(gear)
+        self.gear = gear if mpcs is not None else None
+        self.mpcs = mpcs if mpcs is not None else self.reference_mpcs
 
     def begin(self) -> None:
         """Forget the past increments (a new phase: they start at zero)."""
@@ -174,17 +236,12 @@ class TorqueMpc:
                            (y_min / ys).ravel(), (y_max / ys).ravel())
         mpc = self.mpcs[stage]
         ref_s = (reference / ys).ravel()
-        x = mpc.solve(y_s, w_p, u_s, ref_s, limits)
+        slack, limit = mpc.slack_active, mpc.iteration_limit
+        x = mpc.solve(y_s, w_p, u_s, ref_s, limits)  # one QP, never a second solve
         self.stats.solves += 1
+        self.stats.slack_active += mpc.slack_active - slack
+        self.stats.iteration_limit += mpc.iteration_limit - limit
         self.stats.samples_by_stage[stage] = self.stats.samples_by_stage.get(stage, 0) + 1
-        if x is None:
-            # the y bounds of eq. 15 cannot be met (the model's free response already
-            # leaves them, or an input is saturated): drop them for this sample
-            free = np.full(limits.y_min.shape, _INF)
-            x = mpc.solve(y_s, w_p, u_s, ref_s,
-                          MpcLimits(limits.u_min, limits.u_max, limits.du_min,
-                                    limits.du_max, -free, free))
-            self.stats.relaxed += 1
         if x is None:
             self.stats.fallbacks += 1
             return None
@@ -258,9 +315,13 @@ class TorqueUnloadMpc(_MpcPhase):
     :param mpc: the shared :class:`TorqueMpc`.
     """
 
-    def __init__(self, params: TcuParams, imsr: ImsrParams, mpc: TorqueMpc) -> None:
+    def __init__(self, params: TcuParams, imsr: ImsrParams, mpc: TorqueMpc,
+                 match: EngineSpeedMatch | None = None) -> None:
         super().__init__(params, imsr, mpc, TorqueUnloadRamps(params))
+        self.match = match or EngineSpeedMatch(params, imsr.engine_match)
         self._engine_connected = False
+        #: the clutch has been reported open since the phase began (engine off line)
+        self._opened = False
         self._requests: deque[tuple[int, float]] = deque(maxlen=64)
         self._start_ms = 0
         self._envelope_ms = 1.0
@@ -268,6 +329,7 @@ class TorqueUnloadMpc(_MpcPhase):
 
     def reset(self, inputs: PhaseInputs) -> None:
         self._start(inputs)
+        self.mpc.use_gear(inputs.context.source_gear)  # the driveline is in the source gear
         prev = inputs.previous
         self._engine_connected = (
             prev.clutch_mode is not ClutchMode.OPEN and engine_running(inputs.tcu, self.params)
@@ -279,17 +341,37 @@ class TorqueUnloadMpc(_MpcPhase):
                                   prev.clutch_capacity_request_nm, prev.em_torque_request_nm])
         self._requests.clear()
         self._start_ms = inputs.now_ms
+        self._opened = not self._engine_connected
+        self.match.reset()
         # engine and EM leave along envelopes that reach zero together, at the jerk
         # rate for the whole input torque (never shorter than one MPC horizon)
-        rate = torque_rate_nm_s(self.params, self.cal, inputs.context.source_gear)
+        rate = torque_rate_nm_s(self.params, self.cal, inputs.context.source_gear,
+                                shift_mass_kg(inputs, self.cal))
         total = abs(self._u_model[0]) + abs(self._u_model[2])
         self._envelope_ms = max(1e3 * total / rate, self.mpc.future * self.mpc.sample_ms)
         self._start_u = self._u_model.copy()
+        # a running engine leaves faster when its clutch is to open (the sooner it is
+        # off line, the sooner its speed governor can bring it to the target gear's
+        # input speed): its envelope ends when the rest of the input torque's envelope
+        # is within the EM's reach, and the EM takes the difference over (its bound is
+        # the whole envelope's rest, not its own)
+        self._engine_envelope_ms = self._envelope_ms
+        m = self.match.cal
+        if self._engine_connected and self._u_model[0] > 0.0 and m.enabled:
+            em_max = self._limits(inputs)[2]
+            within = self._envelope_ms * max(0.0, 1.0 - em_max / max(total, 1.0))
+            self._engine_envelope_ms = clamp(within, m.engine_unload_min_ms, self._envelope_ms)
 
-    def _capacity(self, inputs: PhaseInputs, engine_request: float) -> float:
-        """The clutch follows the engine request as ``none``'s: static capacity
-        ``margin |T_e req(t - delay)| + reserve`` (the reserve ramped out over the
-        source gear's ramp), opened once it falls below 1 Nm."""
+    def _capacity(self, inputs: PhaseInputs, engine_request: float, left: float) -> float:
+        """The clutch follows the engine torque down and opens once it is gone: static
+        capacity ``margin max(|T_e req(t - delay)|, |T_e|) + reserve left`` with the
+        reserve (the engine's inertia torque in the shuffle, SupervisorParams) ramped
+        out with the envelopes (``left`` 1 -> 0), opened below 1 Nm. The measured
+        engine torque is in it because the engine's response lags its request (20 ms
+        delay, 20 ms lag down): a clutch that follows the request alone breaks away
+        with the engine still at hundreds of Nm, and the driveline's release then
+        slips it by hundreds of rpm under that capacity (bench-accel 2->3: some 750 J
+        of friction in the unload)."""
         cal, c = self.params.unload, self.params.plant.clutch
         now = inputs.now_ms
         self._requests.append((now, engine_request))
@@ -297,10 +379,15 @@ class TorqueUnloadMpc(_MpcPhase):
         for t, v in self._requests:
             if t <= now - cal.clutch_delay_ms:
                 delayed = v
-        ramp = max(cal.ramp_ms(inputs.context.source_gear), 1)
-        reserve = self.params.supervisor.clutch_reserve_nm * max(
-            0.0, 1.0 - (now - self._start_ms) / ramp)
-        capacity = min((cal.clutch_margin * abs(delayed) + reserve) / c.static_to_kinetic,
+        torque = max(abs(delayed), abs(inputs.tcu.engine_torque_nm))
+        m = self.match.cal
+        if m.enabled:
+            if left <= 0.0 and torque <= m.unload_open_torque_nm:
+                return 0.0  # the engine's torque is gone: open at once
+            reserve = m.unload_reserve_nm
+        else:
+            reserve = self.params.supervisor.clutch_reserve_nm * left
+        capacity = min((cal.clutch_margin * torque + reserve) / c.static_to_kinetic,
                        c.max_capacity_nm)
         return capacity if capacity >= 1.0 else 0.0
 
@@ -311,11 +398,12 @@ class TorqueUnloadMpc(_MpcPhase):
         fallback = self.fallback.update(inputs)
         tcu = inputs.tcu
         y = measured_outputs(tcu)
-        if self._engine_connected and tcu.clutch_state is not ClutchState.LOCKED:
-            self._engine_connected = False  # the clutch slips out: the engine is off line
+        if self._engine_connected and tcu.clutch_state is ClutchState.OPEN:
+            self._opened = True  # the clutch is open: the engine is off line
         engine_max, em_min, em_max = self._limits(inputs)
         f = self.mpc.future
-        rate = torque_rate_nm_s(self.params, self.cal, inputs.context.source_gear)
+        rate = torque_rate_nm_s(self.params, self.cal, inputs.context.source_gear,
+                                shift_mass_kg(inputs, self.cal))
         ref = np.column_stack([np.zeros(f), self._torque_reference(y[1], 0.0, rate)])
         band = self.cal.torque_band_nm
         y_min = np.column_stack([np.full(f, -_INF), ref[:, 1] - band])
@@ -323,9 +411,13 @@ class TorqueUnloadMpc(_MpcPhase):
         left = max(0.0, 1.0 - (inputs.now_ms - self._start_ms) / self._envelope_ms)
         # the engine follows its envelope (its predictor gain is the least reliable,
         # TorqueMpcCalibration.increment_weights); the EM is the MPC's within its own
-        engine_env = clamp(self._start_u[0] * left, 0.0, engine_max)
-        engine_env = engine_env if self._engine_connected else 0.0
+        left_e = max(0.0, 1.0 - (inputs.now_ms - self._start_ms) / self._engine_envelope_ms)
+        engine_env = clamp(self._start_u[0] * left_e, 0.0, engine_max)
+        engine_env = engine_env if self._engine_connected and not self._opened else 0.0
         em_env = self._start_u[2] * left
+        if self._engine_envelope_ms < self._envelope_ms:
+            # the EM carries what the engine has left early, within the whole envelope
+            em_env = max(em_env, (self._start_u[0] + self._start_u[2]) * left)
         u_prev = self._u_model.copy()
         u_prev[0] = engine_env
         cap_prev = u_prev[1]
@@ -338,7 +430,8 @@ class TorqueUnloadMpc(_MpcPhase):
         if u is None:
             return self._fallback(fallback)
         engine = float(u[0])
-        capacity = self._capacity(inputs, engine) if self._engine_connected else 0.0
+        capacity = (self._capacity(inputs, engine, left_e)
+                    if self._engine_connected and not self._opened else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
         self._held = ActuatorCommands(
             engine_torque_request_nm=engine,
@@ -346,6 +439,11 @@ class TorqueUnloadMpc(_MpcPhase):
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity,
         )
+        if self._engine_connected and capacity == 0.0 and left_e <= 0.0:
+            self._opened = True  # the clutch opens now: the engine goes off line
+        if self._opened:
+            # off line: the engine to the target gear's input speed (TSC1 speed control)
+            self._held = self.match.apply(inputs, Phase.TORQUE_UNLOAD, self._held)
         return self._held
 
 
@@ -357,32 +455,101 @@ class TorqueRecoveryMpc(_MpcPhase):
     :param mpc: the shared :class:`TorqueMpc`.
     """
 
-    def __init__(self, params: TcuParams, imsr: ImsrParams, mpc: TorqueMpc) -> None:
+    def __init__(self, params: TcuParams, imsr: ImsrParams, mpc: TorqueMpc,
+                 match: EngineSpeedMatch | None = None) -> None:
         super().__init__(params, imsr, mpc, TorqueRecoveryRamps(params))
+        self.match = match or EngineSpeedMatch(params, imsr.engine_match)
         self.stage = "ev"
         self._lock_start_ms = 0
         self._lock_from = 0.0
         self._em_from = 0.0
+        self._stage_start_ms = 0
+        #: clutch capacity request of the release (after a crank) and the closing, Nm
+        self._capacity_cmd = 0.0
+        #: the engine's speed request of the last sample, rpm (0: torque control)
+        self._speed_rpm = 0.0
+        #: this recovery cranked the engine (the match after it waits longer)
+        self._cranked = False
 
     def reset(self, inputs: PhaseInputs) -> None:
         self._start(inputs)
+        self.mpc.use_gear(inputs.context.target_gear)  # the driveline is in the target gear
         t, tcu = inputs.targets, inputs.tcu
         prev = inputs.previous
+        self.match.reset()
+        self._capacity_cmd = 0.0
+        self._speed_rpm = 0.0
+        self._cranked = False
+        running = engine_running(tcu, self.params)
         if not t.engine_connected:
             self.stage = "ev"
-        elif tcu.clutch_state is ClutchState.LOCKED and engine_running(tcu, self.params):
+        elif tcu.clutch_state is ClutchState.LOCKED and running:
             self._begin_lock(inputs)
+        elif running and self.match.cal.enabled:
+            self._set_stage("match", inputs)
         else:
             self.stage = "slip"
         engine = (prev.engine_torque_request_nm
-                  if prev.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL else 0.0)
+                  if prev.engine_override_mode is EngineOverrideMode.TORQUE_CONTROL
+                  else tcu.engine_torque_nm)
         self._u_model = np.array([engine, 0.0, prev.em_torque_request_nm])
+
+    def _set_stage(self, stage: str, inputs: PhaseInputs) -> None:
+        self.stage = stage
+        self._stage_start_ms = inputs.now_ms
 
     def _begin_lock(self, inputs: PhaseInputs) -> None:
         self.stage = "locked"
         self._lock_start_ms = inputs.now_ms
         self._lock_from = inputs.tcu.clutch_capacity_nm
         self._em_from = self._held.em_torque_request_nm
+        if self._speed_rpm > 0.0:
+            # from speed control: the engine's torque request starts where the governor
+            # left it (bumpless), then ramps to its share
+            self._u_model[0] = inputs.tcu.engine_torque_nm
+        self._speed_rpm = 0.0
+
+    def _matched_capacity(self, inputs: PhaseInputs, rate: float) -> float:
+        """Clutch capacity request of the ``match`` and ``close`` stages, Nm: after a
+        crank it releases at the jerk bound's torque rate (the EM takes the clutch's
+        torque over at the same rate); closing, it rises at ``close_rate_nm_s`` to the
+        lock capacity."""
+        m, dt = self.match.cal, self.mpc.sample_ms * 1e-3
+        if self.stage == "match":
+            self._capacity_cmd = max(self._capacity_cmd - rate * dt, 0.0)
+        else:
+            top = max(inputs.targets.clutch_lock_capacity_nm, m.close_start_nm)
+            self._capacity_cmd = min(self._capacity_cmd + m.close_rate_nm_s * dt, top)
+        return self._capacity_cmd
+
+    def _stage_transitions(self, inputs: PhaseInputs, slip: float, running: bool) -> None:
+        """Which stage runs this sample (docs/imsr.md, "Recovery stages")."""
+        tcu, m = inputs.tcu, self.match.cal
+        locked = tcu.clutch_state is ClutchState.LOCKED
+        in_stage_ms = inputs.now_ms - self._stage_start_ms
+        if self.stage == "slip" and locked and running:
+            self._begin_lock(inputs)
+            self.mpc.begin()
+        elif self.stage == "slip" and running and m.enabled:
+            # the crank fired the engine (the paper's start through the clutch): the
+            # clutch releases at the jerk rate while the EM takes its torque over, and
+            # the engine runs up under its own speed governor, not dragged by the clutch
+            self._capacity_cmd = abs(self._u_model[1])
+            self._cranked = True
+            self._set_stage("match", inputs)
+            self.mpc.begin()
+        elif self.stage == "match" and (
+            abs(slip) <= m.close_slip_rpm * RAD_S_PER_RPM
+            or in_stage_ms >= (m.close_after_crank_ms if self._cranked else m.close_after_ms)
+        ):
+            self._capacity_cmd = max(self._capacity_cmd, m.close_start_nm)
+            self._set_stage("close", inputs)
+        elif self.stage == "close" and locked:
+            self._begin_lock(inputs)
+            self.mpc.begin()
+        elif self.stage == "locked" and not locked:
+            self.stage = "slip"  # slipped out: back to the slip predictor
+            self.mpc.begin()
 
     def update(self, inputs: PhaseInputs) -> ActuatorCommands:
         if not self._sample_due(inputs):
@@ -392,15 +559,11 @@ class TorqueRecoveryMpc(_MpcPhase):
         tcu, t = inputs.tcu, inputs.targets
         y = measured_outputs(tcu)
         running = engine_running(tcu, self.params)
-        if self.stage == "slip" and tcu.clutch_state is ClutchState.LOCKED and running:
-            self._begin_lock(inputs)
-            self.mpc.begin()
-        elif self.stage == "locked" and tcu.clutch_state is not ClutchState.LOCKED:
-            self.stage = "slip"  # slipped out: back to the slip predictor
-            self.mpc.begin()
+        self._stage_transitions(inputs, float(y[0]), running)
         engine_max, em_min, em_max = self._limits(inputs)
         f, c = self.mpc.future, self.cal
-        rate = torque_rate_nm_s(self.params, c, inputs.context.target_gear)
+        rate = torque_rate_nm_s(self.params, c, inputs.context.target_gear,
+                                shift_mass_kg(inputs, c))
         end = t.total_nm
         if self.stage == "slip" and y[0] < 0.0:
             # the clutch pulls the engine up and the EM carries the input torque and the
@@ -415,6 +578,15 @@ class TorqueRecoveryMpc(_MpcPhase):
             # without it the input torque band pins the clutch at zero while the EM
             # holds its limit, and only the engine's drag closes the slip
             end = max(end, em_min + self.params.supervisor.start_clutch_capacity_nm)
+        elif self.stage == "match" and abs(y[0]) > self.match.cal.hold_slip_rpm * RAD_S_PER_RPM:
+            # the clutch is open: the EM alone carries the input torque
+            end = clamp(end, em_min, em_max)
+        elif self.stage in ("match", "close"):
+            # the input torque held while the engine is near the input speed and while
+            # the clutch closes (some 30 ms on a matched engine): a rising EM torque
+            # would set the driveline swinging (+-200 rpm at the input in the low gears,
+            # +-70 in 4th) under the slipping clutch
+            end = self._ref_torque
         ref_t = self._torque_reference(y[1], end, rate)
         band = c.torque_band_nm
         y_min = np.column_stack([np.full(f, -_INF), ref_t - band])
@@ -427,6 +599,23 @@ class TorqueRecoveryMpc(_MpcPhase):
             u_max = np.array([0.0, 0.0, em_max])
             u_prev[:2] = 0.0
             u = self.mpc.step("locked", y, u_prev, ref, u_min, u_max, y_min, y_max)
+        elif self.stage in ("match", "close"):
+            # engine in speed control (its torque the governor's, an input the MPC is
+            # given), clutch on its release or closing ramp, the EM by the MPC on the
+            # slip predictor (which sees the signed clutch torque in the input torque)
+            capacity = self._matched_capacity(inputs, rate)
+            sign = 1.0 if y[0] >= 0.0 else -1.0
+            ref = np.column_stack([self._slip_reference(y[0]), ref_t])
+            u_prev[0] = tcu.engine_torque_nm
+            u_prev[1] = sign * abs(u_prev[1])
+            u_min = np.array([u_prev[0], sign * capacity, em_min])
+            u_max = np.array([u_prev[0], sign * capacity, em_max])
+            u_min[1], u_max[1] = min(u_min[1], u_max[1]), max(u_min[1], u_max[1])
+            du = np.array([_INF, _INF, self.cal.du_max_nm[2]])
+            u = self.mpc.step("slip", y, u_prev, ref, u_min, u_max, y_min, y_max, du)
+            if u is not None:
+                u[1] = capacity
+            self._speed_rpm = self.match.request(inputs, Phase.TORQUE_RECOVERY)
         elif self.stage == "slip":
             sign = 1.0 if (running and y[0] > 0.0) else -1.0
             cap_max = self.params.plant.clutch.max_capacity_nm
@@ -457,11 +646,17 @@ class TorqueRecoveryMpc(_MpcPhase):
         else:  # locked: capacity held above lock, engine ramps to its share, EM by MPC
             sup, clutch = self.params.supervisor, self.params.plant.clutch
             engine_torque = max(abs(tcu.engine_torque_nm), abs(self._held.engine_torque_request_nm))
+            # the reserve: the engine's inertia torque when the driveline swings; after a
+            # matched lock the engine torque is near zero and the EM's hand-over (regen
+            # in the low gears) swings the input by 300 rad/s^2: the unload's reserve
+            m = self.match.cal
+            reserve = max(sup.clutch_reserve_nm, m.unload_reserve_nm if m.enabled else 0.0)
             capacity = min(clutch.max_capacity_nm, max(
                 t.clutch_lock_capacity_nm,
-                (sup.clutch_margin * engine_torque + sup.clutch_reserve_nm)
-                / clutch.static_to_kinetic))
-            e_step = rate * self.mpc.sample_ms * 1e-3
+                (sup.clutch_margin * engine_torque + reserve) / clutch.static_to_kinetic))
+            # the engine may rise faster than the jerk rate by what the EM gives back
+            # (the MPC holds the input torque on its rate-limited reference)
+            e_step = rate * self.match.cal.handover_rate_factor * self.mpc.sample_ms * 1e-3
             engine = u_prev[0] + clamp(t.engine_torque_nm - u_prev[0], -e_step, e_step)
             engine = clamp(engine, 0.0, engine_max)
             ref = np.column_stack([np.zeros(f), ref_t])
@@ -476,9 +671,12 @@ class TorqueRecoveryMpc(_MpcPhase):
         engine = float(u[0])
         self._u_model = np.array([engine, capacity, float(u[2])])
         connected = t.engine_connected
+        speed = self._speed_rpm if self.stage in ("match", "close") else 0.0
         self._held = ActuatorCommands(
-            engine_override_mode=EngineOverrideMode.TORQUE_CONTROL,
-            engine_torque_request_nm=engine if connected else 0.0,
+            engine_override_mode=(EngineOverrideMode.SPEED_CONTROL if speed > 0.0
+                                  else EngineOverrideMode.TORQUE_CONTROL),
+            engine_torque_request_nm=engine if connected and speed <= 0.0 else 0.0,
+            engine_speed_request_rpm=speed,
             em_mode=EmMode.TORQUE,
             em_torque_request_nm=clamp(float(u[2]), em_min, em_max),
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
@@ -488,14 +686,17 @@ class TorqueRecoveryMpc(_MpcPhase):
 
 
 def build_torque_controllers(
-    params: TcuParams, imsr: ImsrParams, predictors: PredictorSet
+    params: TcuParams, imsr: ImsrParams, predictors: PredictorSet,
+    match: EngineSpeedMatch | None = None,
 ) -> tuple[TorqueUnloadMpc, TorqueRecoveryMpc]:
     """Unload and recovery MPC sharing one :class:`TorqueMpc`.
 
     :param params: TCU parameters.
     :param imsr: IMSR parameters.
     :param predictors: a :class:`tcu.predictor.PredictorSet`.
+    :param match: the strategy's engine speed match (a new one if ``None``).
     """
     mpc = TorqueMpc(params, imsr, predictors)
-    return TorqueUnloadMpc(params, imsr, mpc), TorqueRecoveryMpc(params, imsr, mpc)
+    m = match or EngineSpeedMatch(params, imsr.engine_match)
+    return (TorqueUnloadMpc(params, imsr, mpc, m), TorqueRecoveryMpc(params, imsr, mpc, m))
 

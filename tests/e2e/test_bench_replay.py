@@ -118,19 +118,24 @@ def test_a_replayed_run_makes_the_streams_invalid_and_the_run_invalid(
     (run,) = json.loads((out / "metrics.json").read_text())["runs"]
     assert run["valid"] is False
     print(line)  # shown with pytest -s: what the run was called
-    # the replayed streams are named: at least the 1 ms SAC_CMD (interleaved every
-    # frame), and every stream that went invalid is in the reasons and the one line
+    # the replayed streams are named: at least one went invalid (on a quiet host the 1 ms
+    # SAC_CMD, interleaved every frame, and TSC1; on a loaded one the replayer's sleep
+    # and the live sender's jitter decide which stream first collects enough counter
+    # errors, so which one is not asserted), only replayed streams, each in the
+    # reasons and the one line
     invalid = {
         (node, message)
         for node, account in run["bus"].items()
         for message in account["streams_invalid"]
     }
-    assert ("PLANT", "SAC_CMD") in invalid, run["bus"]
+    assert invalid, run["bus"]
     assert invalid <= {(CONSUMED_BY[n], n) for n in REPLAYED}, invalid
     for node, message in invalid:
         reason = next(r for r in run["invalid_reasons"] if r.startswith(f"{node}: {message} "))
         assert "stream invalid" in reason and "(counter/checksum errors)" in reason
-    assert "PLANT: SAC_CMD stream invalid" in line, line
+        assert f"{node}: {message} stream invalid" in line, line
+    # and the second sender is named as an address conflict
+    assert "address conflict: a second sender" in line, line
     # the passive tap: the replayed frames are in the log, as received frames
     log = out / "logs" / "sim1-none.blf"
     replayed = {(m.arbitration_id, bytes(m.data)) for m in replayer.sent}

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from bench.scenario_file import namespace
+
 BENCH = [sys.executable, "-m", "bench.cli"]
 
 
@@ -253,8 +255,8 @@ BENCH_SCRIPT = Path(sys.executable).with_name("bench")
         (["torque_demand_nm=nan"], "torque_demand_nm",
          "not a finite number, allowed -2900..2900 Nm"),
         (["seed=2", "seed=3"], "seed", "seed is given twice (also seed=2)"),
-        (["mass=9200"], "mass", "unknown setting; valid: mass_kg, grade_deg, actuator_scale, "
-         "shift_noise_std_n, seed, torque_demand_nm, timeout_s"),
+        # the namespace of the scenario files' keys (bench.scenario_file.KEYS)
+        (["mass=9200"], "mass", f"unknown setting; valid: {', '.join(namespace())}"),
     ],
 )
 def test_a_bad_setting_stops_bench_run_before_anything_is_written(
@@ -308,8 +310,13 @@ def test_a_realtime_start_requests_no_shift_nobody_meant(
     assert result.returncode in (0, 3), result.stderr
     (run,) = _runs(tmp_path)
     # the one shift the scenario means (on a loaded machine a realtime shift may miss
-    # its deadlines and time out: that is the verdict's business, not this test's)
-    assert [(s["from"], s["to"]) for s in run["shifts"]] == [(4, 5)]
+    # its deadlines, lose feedback and abort: that is the verdict's business, not this
+    # test's; the TCU then tries again, from 4th or from neutral, still towards 5th)
+    shifts = [(s["from"], s["to"]) for s in run["shifts"]]
+    assert shifts and shifts[0] == (4, 5), shifts
+    assert all(to == 5 for _, to in shifts), shifts
+    # a shift after the first only as a retry of one that did not complete
+    assert all(not before["completed"] for before in run["shifts"][:-1]), run["shifts"]
     contract = database.load()
     parser = Parser(contract, ["TC1", "BENCH_CTRL"])
     requests = []

@@ -74,7 +74,7 @@ def _start_nodes(group: str, port: int) -> list[subprocess.Popen[str]]:
            "--clock", "realtime"]
     return [
         subprocess.Popen(
-            [PY, "-m", "plant_node.cli", *bus, "--duration", "60"],
+            [PY, "-m", "plant_node.cli", *bus, "--duration", "120"],
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
         ),
         subprocess.Popen(
@@ -126,7 +126,10 @@ def test_python_can_and_the_documented_crc_make_a_realtime_tcu_shift(
         t0 = time.monotonic()
         k = 0
         reached = None
-        while time.monotonic() - t0 < 15.0:
+        # 45 s: on a loaded host a realtime shift can lose feedback and abort to the safe
+        # state; the TCU then waits for valid feedback and shifts again from neutral (the
+        # request still stands), which takes longer than one shift
+        while time.monotonic() - t0 < 45.0:
             if k % 2 == 0:  # 100 ms, and first: TC1 is taken only while running
                 bus.send(bench_ctrl(run_state=1, mode=1, demand_nm=800.0, counter=(k // 2) % 16))
             bus.send(tc1(gear=5, counter=k % 16))  # 50 ms
@@ -169,7 +172,7 @@ def test_bench_shift_makes_a_realtime_tcu_shift(udp_endpoint: tuple[str, int]) -
             bus.shutdown()
         shift = subprocess.run(  # noqa: PLW1510 - the return code is asserted
             [PY, "-m", "bench.cli", "shift", "5", "--interface", "udp", "--channel", group,
-             "--port", str(port), "--duration", "6", "--end"],
+             "--port", str(port), "--duration", "20", "--end"],  # time to retry under load
             capture_output=True, text=True, timeout=60,
         )
         assert shift.returncode == 0, shift.stderr
@@ -210,11 +213,15 @@ def test_api_starts_nodes_and_runs_a_realtime_scenario_attached(
             "sim1", strategy="none", transport="udp", clock="realtime", attach=True,
             channel=group, port=port, miss_budget=10**6, out_dir=tmp_path,
         )
-        # the attached run drove the scenario's one shift (whether a realtime shift on a
-        # loaded machine completes is the verdict's business: it may lose feedback)
+        # the attached run drove the scenario's shift (whether a realtime shift on a
+        # loaded machine completes is the verdict's business: it may lose feedback, abort
+        # to neutral and shift again from there, 0->5)
         shifts = [(s.from_gear, s.to_gear) for s in figures.shifts]
-        assert shifts == [(4, 5)], (shifts, figures.invalid_reasons)
-        if not figures.shifts[0].completed:
+        assert shifts[0] == (4, 5), (shifts, figures.invalid_reasons)
+        assert all(s.to_gear == 5 for s in figures.shifts), shifts
+        # a shift after the first only as a retry of one that did not complete
+        assert all(not before.completed for before in figures.shifts[:-1]), shifts
+        if not all(s.completed for s in figures.shifts):
             assert not figures.valid and figures.invalid_reasons
         codes = {name: p.wait(timeout=10) for name, p in nodes.processes.items()}
         assert codes == {"plant-node": 0, "tcu": 0}, codes  # both exit on BENCH_CTRL End

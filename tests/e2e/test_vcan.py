@@ -44,7 +44,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import can
 import pytest
+
+from dbc import database
+from dbc.j1939 import pgn
 
 pytestmark = [pytest.mark.vcan, pytest.mark.slow]
 
@@ -120,14 +124,24 @@ class SocketCan:
         self.channel = CHANNEL
 
     def run(
-        self, procs: Sequence[Proc], folder: Path, timeout_s: float = RUN_TIMEOUT_S
+        self,
+        procs: Sequence[Proc],
+        folder: Path,
+        timeout_s: float = RUN_TIMEOUT_S,
+        extra_channels: Sequence[str] = (),
     ) -> RunResult:
         """Start ``procs`` in order on the SocketCAN side, wait for all of them.
 
         Each writes its output to ``folder/NAME.log`` and its exit status to
         ``folder/NAME.rc``; ``folder`` is writable in the VM, the rest of the
-        host's files read-only.
+        host's files read-only. ``extra_channels`` are vcan interfaces wanted beside
+        ``vcan0`` (the VM creates them; on the host they must be up, else a skip).
         """
+        if self.mode == "host":
+            for name in extra_channels:
+                problem = _host_vcan_problem(name)
+                if problem is not None:
+                    pytest.skip(f"this host has no {name}: {problem}")
         folder.mkdir(parents=True, exist_ok=True)
         script = folder / "run.sh"
         script.write_text(_runner_script(procs, folder))
@@ -149,6 +163,7 @@ class SocketCan:
                 "--ro-cwd",
                 "--rwdir",
                 str(folder),
+                *(arg for name in (CHANNEL, *extra_channels) for arg in ("--vcan", name)),
                 "--",
                 "bash",
                 str(script),
@@ -387,3 +402,40 @@ def test_sim1_imsr_over_socketcan_gives_the_inproc_metrics(
     )
     assert {k: run[k] for k in keep} == {k: inproc[k] for k in keep}
     assert run["shifts"] and run["shifts"][0]["completed"]
+
+
+def test_sim1_with_the_daq_stream_on_vcan1_gives_the_one_channel_figures(
+    socketcan: SocketCan, tmp_path: Path
+) -> None:
+    """``bench run --transport socketcan --channel vcan0 --daq-channel vcan1``: the DAQ
+    stream on its own SocketCAN interface, stamped by its own SIM_SYNC copies, gives
+    the shift figures of the same run in process; the log holds DAQ on channel 1 only."""
+    out = tmp_path / "run"
+    bench = Proc(
+        "bench",
+        [
+            sys.executable, "-m", "bench.cli", "run", "--scenario", "sim1",
+            "--strategy", "imsr", "--transport", "socketcan", "--channel", CHANNEL,
+            "--daq-channel", "vcan1", "--out", str(out), "--no-plots",
+            "--join-timeout", "180", "--lockstep-timeout", "20",
+        ],
+    )
+    socketcan.run([bench], tmp_path, extra_channels=("vcan1",)).check()
+    (run,) = json.loads((out / "metrics.json").read_text())["runs"]
+    assert run["valid"], run["invalid_reasons"]
+
+    from bench import scenarios
+    from bench.run import RunSpec, TcuLaunch, run_one
+
+    inproc = run_one(
+        RunSpec("sim1", scenarios.build("sim1", {}), TcuLaunch("imsr"), tmp_path / "inproc")
+    ).as_json()
+    assert run["shifts"] == inproc["shifts"] and run["sim_time_s"] == inproc["sim_time_s"]
+
+    daq_pgn = database.load().message("DAQ").pgn
+    channels: dict[int, set[int]] = {}
+    with can.LogReader(str(out / "logs" / "sim1-imsr.blf")) as reader:
+        for msg in reader:
+            channels.setdefault(msg.channel, set()).add(pgn(msg.arbitration_id))
+    assert set(channels) == {0, 1}
+    assert daq_pgn in channels[1] and daq_pgn not in channels[0]

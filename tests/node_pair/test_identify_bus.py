@@ -88,14 +88,14 @@ def test_a_short_bus_experiment_predicts_held_out_plant_data(
 def test_identify_writes_then_check_reproduces_and_detects_a_change(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     out = tmp_path / "p.npz"
-    args = ["--duration", "1.0", "--seed", "3", "--out", str(out)]
+    args = ["--duration", "1.0", "--seed", "3", "--gears", "5", "--out", str(out)]
     assert main([*args, "--logs", str(tmp_path / "a")]) == 0
     assert out.exists() and out.with_suffix(".json").exists()
     assert main([*args, "--logs", str(tmp_path / "b"), "--check"]) == 0
     assert "reproduced" in capsys.readouterr().out
     # identified again from the first run's logs, without running anything
     assert main([*args, "--from-logs", str(tmp_path / "a"), "--check"]) == 0
-    assert main(["--duration", "1.0", "--seed", "4", "--out", str(out),
+    assert main(["--duration", "1.0", "--seed", "4", "--gears", "5", "--out", str(out),
                  "--logs", str(tmp_path / "c"), "--check"]) == 1
     assert "NOT reproduced" in capsys.readouterr().out
 
@@ -111,7 +111,7 @@ def test_bad_options_are_named(tmp_path: Path, capsys: pytest.CaptureFixture[str
 
 @pytest.mark.slow
 def test_bench_identify_reproduces_the_shipped_predictor(tmp_path: Path) -> None:
-    # the shipped file's own command, default options, over the in-process bus
+    # the shipped file's own command, default options (gears 1..8), over the in-process bus
     assert main(["--logs", str(tmp_path), "--check"]) == 0
 
 
@@ -120,7 +120,8 @@ def test_identify_without_out_leaves_the_shipped_file_alone(tmp_path: Path) -> N
 
     shipped = default_predictor_path()
     before = shipped.read_bytes()
-    assert main(["--duration", "1.0", "--seed", "9", "--logs", str(tmp_path)]) == 0
+    assert main(["--duration", "1.0", "--seed", "9", "--gears", "5",
+                 "--logs", str(tmp_path)]) == 0
     assert shipped.read_bytes() == before
     assert (tmp_path / "spc_predictor.npz").exists()  # in the experiment's folder
 
@@ -151,6 +152,6 @@ def test_tcu_identification_flags(capsys: pytest.CaptureFixture[str]) -> None:
 def test_identify_over_udp_processes_gives_the_inproc_file(tmp_path: Path) -> None:
     # plant-node and tcu --excite as processes: the same predictor as in process
     out = tmp_path / "p.npz"
-    args = ["--duration", "1.0", "--seed", "9", "--out", str(out)]
+    args = ["--duration", "1.0", "--seed", "9", "--gears", "5", "--out", str(out)]
     assert main([*args, "--logs", str(tmp_path / "inproc")]) == 0
     assert main([*args, "--logs", str(tmp_path / "udp"), "--transport", "udp", "--check"]) == 0

@@ -38,7 +38,8 @@ def test_sim1_upshift_completes_with_the_mpc_in_both_torque_phases() -> None:
     stats = recovery.mpc.stats
     print(f"\nunload: {unload.samples} MPC samples, {unload.fallbacks} fallbacks; "
           f"recovery: {recovery.samples} samples, {recovery.fallbacks} fallbacks; "
-          f"QPs relaxed (y bounds dropped): {stats.relaxed}; by stage "
+          f"plans outside the band (slack): {stats.slack_active}; at the iteration "
+          f"budget: {stats.iteration_limit}; by stage "
           f"{stats.samples_by_stage}; marks {marks.durations_ms()}")
     assert unload.samples >= 5 and recovery.samples >= 20
     assert set(stats.samples_by_stage) == {"slip", "locked"}  # both regimes were run

@@ -153,3 +153,19 @@ def test_a_load_command_the_model_refuses_is_dropped_and_counted(
     plant.receive(load(9_200.0, 5.0), 100)  # a good one is still taken
     plant.step(101)
     assert plant.bus_report().rejected == {"out_of_range": 1}
+
+
+def test_a_skipped_realtime_tick_is_integrated_not_lost() -> None:
+    """A realtime loop that fell behind steps the plant at tick 40 after tick 10: the
+    physics covers the 30 ms (30 steps of 1 ms with the commands of the bus), so the
+    emulated truck stays on the wall clock. Without commands (no TCU) the plant coasts
+    in 4th under its road load: the same state as 40 consecutive ticks."""
+    consecutive, skipping = PlantNode(CONTRACT), PlantNode(CONTRACT)
+    for tick in range(41):
+        consecutive.step(tick)
+    for tick in [*range(11), 40]:
+        skipping.step(tick)
+    a, b = consecutive.plant.measurements(), skipping.plant.measurements()
+    assert a.time_s == pytest.approx(0.040)
+    assert a.vehicle_speed_m_s != PlantNode(CONTRACT).plant.measurements().vehicle_speed_m_s
+    assert b == a

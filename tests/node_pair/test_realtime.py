@@ -264,3 +264,39 @@ def test_gc_left_alone_when_asked(buses: tuple[can.BusABC, can.BusABC]) -> None:
     stats = loop.run(50)
     assert node.gc_enabled_in_step == {True} and gc.isenabled()
     assert calls == [] and stats.gc_collections == 0
+
+
+def test_a_node_too_far_behind_skips_to_the_present(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    """Tick 20 takes 25.3 ms, over the 10 ms maximum lag: the loop does not run ticks
+    21..44 back to back; it steps 45 next (the one due when 20 ended, 0.3 ms late),
+    counts the 24 ticks it skipped as deadline misses, and is on time again after."""
+    clock = FakeClock()
+    node = SlowNode(clock, {20: 25.3e-3})
+    stepped: list[int] = []
+    loop = RealtimeLoop(
+        buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, on_tick=stepped.append
+    )
+    stats = loop.run(max_ticks=100)
+    assert stepped[:21] == list(range(21))
+    assert stepped[21] == 45  # 20 started at 20 ms and ended at 45.3 ms
+    assert stepped[22:] == list(range(46, 100))
+    assert stats.ticks_skipped == 24 and stats.ticks == 100 - 24
+    assert stats.deadline_misses == 24 + 0  # 45 starts 0.3 ms late: within the budget
+    assert max(stats.lateness_s) < 0.5e-3
+
+
+def test_without_a_maximum_lag_a_late_node_catches_up_back_to_back(
+    buses: tuple[can.BusABC, can.BusABC],
+) -> None:
+    clock = FakeClock()
+    node = SlowNode(clock, {20: 25.3e-3})
+    stepped: list[int] = []
+    loop = RealtimeLoop(
+        buses[0], node, CONTRACT, clock=clock, sleep=clock.sleep, on_tick=stepped.append,
+        max_lag_s=float("inf"),
+    )
+    stats = loop.run(max_ticks=100)
+    assert stepped == list(range(100)) and stats.ticks_skipped == 0
+    assert max(stats.lateness_s) == pytest.approx(24.3e-3, abs=0.1e-3)

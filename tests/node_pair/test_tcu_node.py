@@ -143,7 +143,7 @@ class Deaf(Node):
 def test_feedback_lost_mid_shift_goes_to_the_safe_state_and_reports_it() -> None:
     from bench.scenarios import build
 
-    scenario = build("sim2-heavy", {"timeout_s": 3.0})
+    scenario = build("sim2-heavy", {"timeout_s": 3.0, "request_ms": 500})
     plant = PlantNode(CONTRACT, config=PlantConfig.from_overrides(scenario.plant_settings()))
     tcu = TcuNode(CONTRACT, "pid")
     emt = CONTRACT.node_address["EMT"]

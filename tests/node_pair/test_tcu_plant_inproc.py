@@ -122,6 +122,7 @@ VALIDITY = {
     "clutch_valid": ("CLU_STAT",),
     "actuator_valid": ("EMT_SENS1",),
     "gearbox_valid": ("EMT_SENS2",),
+    "vehicle_valid": ("LMC_STAT",),
 }
 
 

@@ -54,6 +54,14 @@ def test_a_recorded_shift_gives_its_marks_jerk_and_friction_work(tmp_path: Path)
         if tick in phases or tick % 10 == 0:
             phase = phases.get(tick, phase)
             recorder.record(tcu.pack("TCU_STAT", _tcu_stat(phase)), tick)
+        if tick % 100 == 50:
+            # the estimate: still moving before t0 (1000), held from t0 (the TCU gates
+            # its estimator off during a shift)
+            held = tick > 1000
+            recorder.record(tcu.pack("TCU_VEH", {
+                "EstVehicleMass": 9_250 if held else 25_000 - 10 * tick,
+                "EstRoadGrade": 4.9 if held else 0.0, "EstMassStd": 120,
+                "EstState": int(held)}), tick)
     recorder.close()
 
     log = read_log(log_path, CONTRACT, ANALYSIS_MESSAGES)
@@ -61,6 +69,15 @@ def test_a_recorded_shift_gives_its_marks_jerk_and_friction_work(tmp_path: Path)
     trace = daq_trace(log)
     assert trace.missing_samples == 0 and trace.t_s[0] == pytest.approx(0.0)
     (shift,) = shifts(log, CONTRACT, trace)
+    assert shift.vehicle_estimate is None  # no truth given: no estimate figures
+    (shift,) = shifts(log, CONTRACT, trace, truth=(9_200.0, 5.0))
+    est = shift.vehicle_estimate
+    assert est is not None  # the first frame inside the shift (1050), not 950's
+    assert (est.mass_kg, est.converged, est.mass_std_kg) == (9_250.0, True, 120.0)
+    assert est.as_json()["mass_error_kg"] == 50.0
+    assert est.as_json()["mass_error_pct"] == pytest.approx(50 / 92, abs=0.01)
+    assert est.as_json()["grade_error_deg"] == pytest.approx(-0.1, abs=1e-3)
+    assert ShiftMetrics.from_json(shift.as_json()).vehicle_estimate == est
     assert (
         shift.t0_t1_ms,
         shift.t1_t2_ms,

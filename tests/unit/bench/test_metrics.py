@@ -129,6 +129,7 @@ def test_phase_durations_from_known_marks() -> None:
         "abort": None,
         "max_jerk_by_phase": dict.fromkeys(
             ("unload", "pickup", "sync", "engage", "recovery", "settle"), 0.0),
+        "vehicle_estimate": None,  # shift_metrics knows no truth: bench.analysis adds it
     }
 
 

@@ -17,7 +17,8 @@ from typing import Any
 import jsonschema
 import pytest
 
-from bench import cli
+from bench import cli, scenario_file
+from plant_node.config import Allowed
 
 SCHEMA_PATH = Path(__file__).resolve().parents[3] / "docs" / "metrics.schema.json"
 
@@ -69,6 +70,12 @@ def test_a_real_run_is_valid(validator: jsonschema.Draft202012Validator, metrics
         "unload", "pickup", "sync", "engage", "recovery", "settle"
     }
     assert runs[0]["actuator"] is None and runs[0]["overrides"] == {"seed": 3}
+    # the scenario's file: the shipped one, its SHA-256, every key with the --set applied
+    source = runs[0]["scenario_file"]
+    shipped = Path(scenario_file.__file__).parent / "scenario_data" / "sim1.toml"
+    assert (source["path"], source["builtin"]) == ("bench/scenario_data/sim1.toml", "sim1")
+    assert source["sha256"] == scenario_file.sha256(shipped.read_bytes())
+    assert source["values"]["seed"] == 3 and source["values"]["drive_mode"] == "ev"
     assert set(runs[3]["actuator"]) == {"rmse_rad", "max_abs_error_rad", "overshoot_rad"}
     assert runs[3]["shifts"][0]["to"] == 0 and runs[3]["shifts"][0]["t2_t3_ms"] is None
     assert set(runs[0]["bus"]) == {"TCU", "PLANT", "BENCH"}
@@ -78,6 +85,12 @@ def test_a_real_run_is_valid(validator: jsonschema.Draft202012Validator, metrics
         for account in run["bus"].values():
             assert account["frames_lost"] == {} and account["streams_invalid"] == {}
     assert runs[2]["predictor_sha256"] is not None and runs[0]["predictor_sha256"] is None
+    # the TCU's estimate at t0 against the run's truth (sim1: 25 t, flat)
+    for run in runs:
+        estimate = run["shifts"][0]["vehicle_estimate"]
+        assert estimate is not None
+        assert estimate["mass_error_kg"] == pytest.approx(estimate["mass_kg"] - 25_000, abs=0.2)
+        assert estimate["grade_error_deg"] == pytest.approx(estimate["grade_deg"], abs=2e-3)
 
 
 def _drop_run_field(data: Metrics) -> None:
@@ -120,6 +133,18 @@ def _string_override(data: Metrics) -> None:
     data["runs"][0]["overrides"] = {"seed": "3"}
 
 
+def _unknown_drive_mode(data: Metrics) -> None:
+    data["runs"][0]["overrides"] = {"drive_mode": "fast"}
+
+
+def _unknown_scenario_key(data: Metrics) -> None:
+    data["runs"][0]["scenario_file"]["values"]["gear"] = 4
+
+
+def _short_scenario_sha(data: Metrics) -> None:
+    data["runs"][0]["scenario_file"]["sha256"] = "abc"
+
+
 def _null_valid(data: Metrics) -> None:
     data["runs"][0]["valid"] = None
 
@@ -130,6 +155,14 @@ def _unknown_strategy(data: Metrics) -> None:
 
 def _unknown_node(data: Metrics) -> None:
     data["runs"][0]["bus"]["ECU9"] = data["runs"][0]["bus"]["TCU"]
+
+
+def _drop_estimate_error(data: Metrics) -> None:
+    del data["runs"][0]["shifts"][0]["vehicle_estimate"]["mass_error_kg"]
+
+
+def _string_estimate(data: Metrics) -> None:
+    data["runs"][0]["shifts"][0]["vehicle_estimate"]["converged"] = "yes"
 
 
 def _extra_field(data: Metrics) -> None:
@@ -150,10 +183,15 @@ def _extra_field(data: Metrics) -> None:
         _string_duration,
         _string_frames,
         _string_override,
+        _unknown_drive_mode,
+        _unknown_scenario_key,
+        _short_scenario_sha,
         _null_valid,
         _unknown_strategy,
         _unknown_node,
         _extra_field,
+        _drop_estimate_error,
+        _string_estimate,
     ],
 )
 def test_the_schema_rejects(
@@ -178,3 +216,15 @@ def test_the_stream_figures_of_a_replayed_run_are_valid(
     bus["PLANT"]["streams_invalid"] = {"SAC_CMD": 2}
     bus["TCU"]["streams_invalid"] = {"TC1": 1}
     assert _errors(validator, replayed) == []
+
+
+def test_the_schemas_scenario_keys_are_the_namespace_with_its_types() -> None:
+    schema = json.loads(SCHEMA_PATH.read_text())["$defs"]["scenario_values"]
+    assert list(schema["properties"]) == list(scenario_file.namespace())
+    kinds = {"float": "number", "int": "integer", "bool": "boolean"}
+    for name, key in scenario_file.namespace().items():
+        expected = (
+            {"type": kinds[key.kind]} if isinstance(key, Allowed) else {"enum": list(key.choices)}
+        )
+        assert schema["properties"][name] == expected, name
+    assert schema["additionalProperties"] is False

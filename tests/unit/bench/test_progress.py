@@ -25,8 +25,12 @@ def test_inproc_run_reports_every_100_ticks_not_every_tick(tmp_path: Path) -> No
 def test_every_scenario_states_a_length_within_its_timeout(name: str) -> None:
     scenario = scenarios.build(name, {})
     assert 0 < scenario.expected_s() <= scenario.settings.timeout_s
-    short = scenarios.build(name, {"timeout_s": 1.0})
-    assert short.expected_s() == 1.0  # never past the time-out
+    # the shortest cap the scenario takes: 1 s, or just past its request (sim2's at 2 s;
+    # a cap before the request is refused, tests/unit/bench/test_settings.py)
+    request_s = getattr(scenario, "request_ms", 0) / 1000
+    cap = 1.0 if request_s < 1.0 else request_s + 0.5
+    short = scenarios.build(name, {"timeout_s": cap})
+    assert short.expected_s() == cap  # never past the time-out
 
 
 def test_bar_counts_simulated_seconds_and_ends_full() -> None:

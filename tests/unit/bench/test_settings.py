@@ -3,11 +3,10 @@ one-line errors naming the key, the value and the allowed range."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import pytest
 
 from bench import scenarios
+from bench.scenario_file import namespace
 from bench.scenarios import Settings, parse_sets
 from dbc import database
 from plant_node.config import (
@@ -20,7 +19,8 @@ from plant_node.config import (
 )
 from plant_node.params import ElectricMachineParams, EngineParams
 
-VALID = ", ".join(f.name for f in dataclasses.fields(Settings))
+#: the --set namespace: every key of a scenario file (bench.scenario_file.KEYS)
+VALID = ", ".join(namespace())
 
 
 @pytest.mark.parametrize(
@@ -46,7 +46,7 @@ VALID = ", ".join(f.name for f in dataclasses.fields(Settings))
         (["mass_kg=9200", "mass_kg=9300"],
          "--set mass_kg=9300: mass_kg is given twice (also mass_kg=9200)"),
         (["mass=9200"], f"--set mass=9200: unknown setting; valid: {VALID}"),
-        (["gear=5"], f"--set gear=5: unknown setting; valid: {VALID}"),  # the scenario's
+        (["gear=5"], f"--set gear=5: unknown setting; valid: {VALID}"),  # start_gear
         (["mass_kg"], "--set mass_kg: needs KEY=VALUE"),
         (["=3"], "--set =3: needs KEY=VALUE"),
     ],
@@ -75,8 +75,8 @@ def test_every_scenario_builds_and_its_plant_settings_are_in_the_plants_ranges()
 
 def test_plant_settings_read_back_exactly() -> None:
     # the first build formatted them with :g (six digits): 25000.123456789 became 25000.1
-    settings = Settings(mass_kg=25_000.123456789, grade_deg=1e-7, actuator_scale=0.9)
-    sim1 = scenarios.SCENARIOS["sim1"].build(settings)
+    values = {"mass_kg": 25_000.123456789, "grade_deg": 1e-7, "actuator_scale": 0.9}
+    sim1 = scenarios.build("sim1", values)
     plant = PlantConfig.from_overrides(sim1.plant_settings())
     assert (plant.mass_kg, plant.grade_deg, plant.actuator_scale) == (
         25_000.123456789, 1e-7, 0.9)
@@ -137,8 +137,14 @@ def test_the_ranges_agree_with_the_bus_and_the_plant() -> None:
     # the driver's demand: up to engine full load plus EM peak, either sign
     most = max(EngineParams().full_load_torque_nm) + ElectricMachineParams().peak_torque_nm
     assert ours["torque_demand_nm"].hi == most == -ours["torque_demand_nm"].lo
-    # a cap shorter than the first shift request (500 ms into sim1, sim2, sim3) cuts it
+    # a cap shorter than the first shift request would cut the run before it shifts: the
+    # range's floor is past sim1's and sim3's (0.5 s); sim2 drives 2 s first, and a cap
+    # before its request is refused in one line naming both keys
     for name in ("sim1", "sim2-heavy", "sim2-light", "sim3-param", "sim3-noise"):
         scenario = scenarios.build(name, {})
         assert isinstance(scenario, scenarios.SingleShift | scenarios.Pickup)
-        assert ours["timeout_s"].lo * 1e3 > scenario.request_ms
+        if ours["timeout_s"].lo * 1e3 > scenario.request_ms:
+            continue
+        with pytest.raises(ValueError, match="request_ms=2000: not before the time-out") as err:
+            scenarios.build(name, {"timeout_s": ours["timeout_s"].lo})
+        assert "\n" not in str(err.value) and name.startswith("sim2")

@@ -43,6 +43,7 @@ MESSAGES: dict[str, tuple[int, int, int, int | None, int, int, str, tuple[str, .
     "ETC2": (61445, 6, 0x03, None, 100, 8, "none", ("TCU",)),
     "TC1": (0x0100, 3, 0xF9, 0x03, 50, 8, "CRC8_SAE_J1850", ("BENCH",)),
     "TCU_STAT": (0xFF40, 5, 0x03, None, 10, 8, "CRC8_SAE_J1850", ("TCU",)),
+    "TCU_VEH": (0xFF41, 6, 0x03, None, 100, 8, "CRC8_SAE_J1850", ("TCU",)),
     "LMC_CMD": (0xFF50, 3, 0xF9, None, 100, 8, "CRC8_SAE_J1850", ("BENCH",)),
     "LMC_STAT": (0xFF51, 4, 0x93, None, 10, 8, "CRC8_SAE_J1850", ("LMC",)),
     "BMS_STAT": (0xFF60, 6, 0x94, None, 100, 8, "CRC8_SAE_J1850", ("BMS",)),
@@ -57,7 +58,8 @@ FRAME_IDS = {
     "TSC1": 0x0C000003, "EEC1": 0x0CF00400, "MG1_CMD": 0x0CFF1003, "MG1_STAT": 0x10FF1190,
     "CLU_CMD": 0x0CFF2003, "CLU_STAT": 0x10FF2191, "SAC_CMD": 0x08FF3003,
     "EMT_SENS1": 0x08FF3192, "EMT_SENS2": 0x0CFF3292, "ETC1": 0x0CF00203,
-    "ETC2": 0x18F00503, "TC1": 0x0C0103F9, "TCU_STAT": 0x14FF4003, "LMC_CMD": 0x0CFF50F9,
+    "ETC2": 0x18F00503, "TC1": 0x0C0103F9, "TCU_STAT": 0x14FF4003, "TCU_VEH": 0x18FF4103,
+    "LMC_CMD": 0x0CFF50F9,
     "LMC_STAT": 0x10FF5193, "BMS_STAT": 0x18FF6094, "BENCH_CTRL": 0x0CFF70F9,
     "DAQ": 0x18FF8096, "SIM_SYNC": 0x18FFF096, "SIM_ACK": 0x18FFF103,
 }
@@ -351,6 +353,11 @@ ROUND_TRIPS: dict[str, tuple[dict[str, float], str]] = {
                   "TcuFltDeadlineMiss": 1, "TcuFltSafeState": 0, "TcuFailReason": 8,
                   "TcuFltAddressConflict": 0, "Counter": 6, "CRC": 0xEE},
                  "6301024547086EEE"),
+    # 9213 kg = 0x23FD; -2.5 deg -> -250 = 0xFF06; 120 kg -> 12 (12 bit) = 0x00C;
+    # converged 1 in bit 44, unused bits 46-51; counter 3
+    "TCU_VEH": ({"EstVehicleMass": 9213, "EstRoadGrade": -2.5, "EstMassStd": 120,
+                 "EstState": 1, "Counter": 3, "CRC": 0x5A},
+                "FD2306FF0CD03F5A"),
     # 25000 kg = 0x61A8; -5 deg -> -500 = 0xFE0C; -1000.5 Nm -> -10005 (18 bit) = 0x3D8EB
     # | mode 1 << 18 | 4 << 20
     "LMC_CMD": ({"VehicleMass": 25000, "RoadGrade": -5.0, "ExtraLoadTorque": -1000.5,
@@ -564,6 +571,8 @@ RESOLUTIONS = [
     ("LMC_STAT", "VehicleSpeed", "km/h", 0.01, -50, 150),
     ("LMC_CMD", "ExtraLoadTorque", "Nm", 0.1, -10_000, 10_000),
     ("LMC_CMD", "VehicleMass", "kg", 1, 0, 60_000),
+    ("TCU_VEH", "EstVehicleMass", "kg", 1, 0, 60_000),
+    ("TCU_VEH", "EstRoadGrade", "deg", 0.01, -30, 30),
     ("LMC_CMD", "RoadGrade", "deg", 0.01, -30, 30),
     ("EEC1", "EngSpeed", "rpm", 0.125, 0, 3000),
     ("BMS_STAT", "BatterySoc", "%", 0.1, 0, 100),

@@ -37,13 +37,13 @@ def test_canmatrix_loads_without_warnings(caplog: pytest.LogCaptureFixture) -> N
         matrices = canmatrix_formats.loadp(str(DBC_PATH))
     assert [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING] == []
     (matrix,) = matrices.values()
-    assert len(matrix.frames) == 20
+    assert len(matrix.frames) == 21
     tc1 = matrix.frame_by_name("TC1")
     assert tc1.signal_by_name("TransReverseGearShiftInhibitRequest") is not None
 
 
 def test_cantools_strict_load(db: Database) -> None:
-    assert len(db.messages) == 20
+    assert len(db.messages) == 21
 
 
 def test_dbc_signal_names_fit_32_characters() -> None:

@@ -109,10 +109,14 @@ def test_shipped_predictor_comes_from_the_bus_with_complete_metadata() -> None:
     cal = TorqueMpcCalibration()
     assert ps.sample_ms == cal.sample_ms
     assert ps.meta["past"] == cal.past and ps.meta["future"] == cal.future
+    # gear-scheduled (format 2): every gear, 5th the reference (the points' own gear)
+    assert ps.gears == tuple(range(1, 9)) and ps.meta["reference_gear"] == 5
+    assert ps.for_gear(5) is ps.predictors and ps.for_gear(0) is ps.predictors
     fits = ps.meta["fit_percent"]
-    assert isinstance(fits, dict) and set(fits) == set(OPERATING_POINTS)
-    assert fits["slip"][1] > 95.0 and fits["locked"][1] > 60.0
-    for p in ps.predictors.values():
+    assert isinstance(fits, dict) and set(fits) == {str(g) for g in ps.gears}
+    assert set(fits["5"]) == set(OPERATING_POINTS)
+    assert fits["5"]["slip"][1] > 95.0 and fits["5"]["locked"][1] > 60.0
+    for p in (p for g in ps.gears for p in ps.for_gear(g).values()):
         assert p.inputs == 3 and p.outputs == 2
         # causal: no future input increment acts on an earlier output increment
         for i in range(p.future):
@@ -153,10 +157,13 @@ def test_load_checks_the_file_before_the_tcu_uses_it(tmp_path: Path) -> None:
     nan_l_w[3, 4] = np.nan
     cases = {
         truncated: "not a readable predictor archive",
-        _altered(tmp_path, "nan.npz", slip_l_w=nan_l_w): "slip_l_w has non-finite values",
-        _altered(tmp_path, "inf.npz", locked_l_u=np.full_like(
-            shipped.predictors["locked"].l_u, np.inf)): "locked_l_u has non-finite values",
-        _altered(tmp_path, "shape.npz", slip_l_w=l_w[:, :-1]): "slip predictor has the wrong shape",
+        _altered(tmp_path, "nan.npz", g5_slip_l_w=nan_l_w): "g5_slip_l_w has non-finite values",
+        _altered(tmp_path, "inf.npz", g1_locked_l_u=np.full_like(
+            shipped.predictors["locked"].l_u, np.inf)): "g1_locked_l_u has non-finite values",
+        _altered(tmp_path, "shape.npz", g8_slip_l_w=l_w[:, :-1]):
+            "g8_slip predictor has the wrong shape",
+        _altered(tmp_path, "gears.npz", gears=[1, 1, 5]): "distinct gears",
+        _altered(tmp_path, "ref.npz", reference_gear=9): "reference_gear 9 is not one of",
         _altered(tmp_path, "dt0.npz", sample_time_s=0.0): "sample_time_s must be a positive",
         _altered(tmp_path, "dtnan.npz", sample_time_s="fast"): "sample_time_s must be a positive",
         _altered(tmp_path, "dtfrac.npz", sample_time_s=0.0025): "not a whole number of ms",
@@ -170,3 +177,23 @@ def test_load_checks_the_file_before_the_tcu_uses_it(tmp_path: Path) -> None:
 def test_a_loaded_file_carries_its_sha256() -> None:
     digest = hashlib.sha256(default_predictor_path().read_bytes()).hexdigest()
     assert load_predictors().meta["sha256"] == digest
+
+
+def test_a_single_gear_file_serves_every_gear_and_its_predictors_are_the_shipped_5th(
+        tmp_path: Path) -> None:
+    # format 1 (bench identify --gears 5, and every file before gear scheduling)
+    shipped = load_predictors()
+    cal = TorqueMpcCalibration()
+    meta = {**{k: v for k, v in shipped.meta.items() if k not in ("gears", "reference_gear",
+                                                                   "sha256")},
+            "format": 1, "fit_percent": shipped.meta["fit_percent"]["5"]}  # type: ignore[index]
+    path = tmp_path / "one.npz"
+    save_predictors(path, shipped.predictors, meta)
+    one = load_predictors(path)
+    assert one.gears == () and one.sample_ms == cal.sample_ms
+    for gear in range(0, 10):
+        assert one.for_gear(gear) is one.predictors
+    np.testing.assert_array_equal(one.predictors["slip"].l_w, shipped.predictors["slip"].l_w)
+    assert one.share_in_regime(1, "slip") == 1.0  # format 1: the file's own share
+    # the shipped file's shares per gear (the slipping experiment fails its regime in 1st)
+    assert shipped.share_in_regime(1, "slip") < 0.5 <= shipped.share_in_regime(5, "slip")

@@ -1,12 +1,10 @@
-"""Subspace predictor (eq. A4-A7) and the MPC's QP (eq. 14-16)."""
+"""Subspace predictor (eq. A4-A7); the MPC's QP (eq. 14-16) is tested in
+test_imsr_soft_qp.py."""
 
 from __future__ import annotations
 
 import numpy as np
-import pytest
-from scipy.optimize import LinearConstraint, minimize
 
-from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr.spc import fit_percent, identify, past_vector
 
 
@@ -41,45 +39,3 @@ def test_predictor_reproduces_held_out_data() -> None:
     assert np.all(fit > 90.0), fit
     # causal: no future input acts on an earlier output
     assert np.allclose(pred.l_u[:2, 3:], 0.0)
-
-
-def _mpc(seed: int) -> tuple[DataDrivenMpc, tuple[np.ndarray, ...]]:
-    rng = np.random.default_rng(seed)
-    u, y = _system(2000, seed)
-    pred = identify(u, y, past=4, future=6)
-    limits = MpcLimits(
-        u_min=np.full(3, -1.0), u_max=np.full(3, 1.0), du_min=np.full(3, -0.3),
-        du_max=np.full(3, 0.3), y_min=np.array([-np.inf, -0.8]),
-        y_max=np.array([np.inf, 0.8]),
-    )
-    mpc = DataDrivenMpc(pred, np.array([1.0, 0.1]), np.full(3, 0.05), limits)
-    w_p = rng.normal(scale=0.05, size=4 * 5)
-    u_prev = rng.uniform(-0.5, 0.5, size=3)
-    y_now = np.array([rng.uniform(-0.5, 0.5), 0.0])
-    reference = np.tile([rng.uniform(-2.0, 2.0), 0.0], 6)
-    return mpc, (y_now, w_p, u_prev, reference)
-
-
-@pytest.mark.parametrize("seed", range(5))
-def test_qp_solution_equals_a_dense_solve_and_respects_the_constraints(seed: int) -> None:
-    mpc, args = _mpc(seed)
-    du = mpc.solve(*args)
-    assert du is not None
-    q, lower, upper, _ = mpc.qp_vectors(*args)
-    finite_l, finite_u = np.maximum(lower, -1e9), np.minimum(upper, 1e9)
-    dense = minimize(  # SLSQP: an independent dense active-set solve
-        lambda x: 0.5 * x @ mpc.p @ x + q @ x, np.zeros(len(q)), jac=lambda x: mpc.p @ x + q,
-        constraints=[LinearConstraint(mpc.a, finite_l, finite_u)], method="SLSQP",
-        options={"ftol": 1e-12, "maxiter": 500},
-    )
-    cost = 0.5 * du @ mpc.p @ du + q @ du
-    assert cost == pytest.approx(dense.fun, rel=1e-4, abs=1e-6)
-    np.testing.assert_allclose(du, dense.x, atol=2e-3)
-    ax = mpc.a @ du
-    assert np.all(ax >= lower - 1e-5) and np.all(ax <= upper + 1e-5)
-
-
-def test_unsolvable_qp_is_counted() -> None:
-    mpc, (y_now, w_p, _, reference) = _mpc(0)
-    out = mpc.solve(y_now, w_p, np.full(3, 5.0), reference)  # u(k-1) far outside the box
-    assert out is None and mpc.failures == 1

@@ -80,3 +80,49 @@ def test_unsolved_qp_takes_the_ramp_and_is_counted(monkeypatch: pytest.MonkeyPat
     assert out == ramp.update(_inputs(0))
     assert ctl.fallbacks == 1 and ctl.mpc.stats.fallbacks == 1
 
+
+
+def test_the_mpc_uses_the_predictors_of_the_gear_the_driveline_is_in() -> None:
+    import dataclasses
+
+    cal = dataclasses.replace(TorqueMpcCalibration(), gear_scheduled=("slip", "locked"))
+    built = imsr.build(TcuParams(), ImsrParams(torque_mpc=cal))
+    unload, recovery = built.controller(Phase.TORQUE_UNLOAD), built.controller(
+        Phase.TORQUE_RECOVERY)
+    assert isinstance(unload, TorqueUnloadMpc) and isinstance(recovery, TorqueRecoveryMpc)
+    mpc = unload.mpc
+    ps = mpc.set
+    assert recovery.mpc is mpc and ps.gears == tuple(range(1, 9))
+
+    def used(stage: str) -> object:
+        return mpc.mpcs[stage].predictor
+
+    unload.reset(_inputs(0))  # 4 -> 5: the unload runs in the source gear
+    assert mpc.gear == 4 and used("locked") is ps.for_gear(4)["locked"]
+    assert used("slip") is ps.for_gear(4)["slip"] is not ps.predictors["slip"]
+    recovery.reset(_inputs(0))  # the recovery in the target gear
+    assert mpc.gear == 5 and used("slip") is ps.predictors["slip"]
+    # 2 -> 1: 1st's slipping experiment held its regime in 41 % of its samples only, so
+    # 1st's slip stage uses the reference gear's predictor; its locked one is 1st's
+    low = dataclasses.replace(_inputs(0), context=ShiftContext(1, 2, 1, 0, False))
+    recovery.reset(low)
+    assert ps.share_in_regime(1, "slip") < cal.min_share_in_regime
+    assert used("slip") is ps.predictors["slip"] and used("locked") is ps.for_gear(1)["locked"]
+    # the slip point only: the locked stage keeps the reference gear's
+    only = dataclasses.replace(cal, gear_scheduled=("slip",))
+    slip_only = imsr.build(TcuParams(), ImsrParams(torque_mpc=only)).controller(
+        Phase.TORQUE_UNLOAD)
+    assert isinstance(slip_only, TorqueUnloadMpc)
+    slip_only.reset(_inputs(0))
+    sm = slip_only.mpc
+    assert sm.mpcs["slip"].predictor is sm.set.for_gear(4)["slip"] is not sm.set.predictors["slip"]
+    assert sm.mpcs["locked"].predictor is sm.set.predictors["locked"]
+    with pytest.raises(ValueError, match="unknown operating points"):
+        imsr.build(TcuParams(), ImsrParams(torque_mpc=dataclasses.replace(
+            cal, gear_scheduled=("coast",))))
+    # the default (not scheduled): the reference gear's in every gear
+    plain = imsr.build(TcuParams()).controller(Phase.TORQUE_UNLOAD)
+    assert isinstance(plain, TorqueUnloadMpc)
+    plain.reset(_inputs(0))
+    assert plain.mpc.gear is None and not plain.mpc.gear_mpcs
+    assert plain.mpc.mpcs["locked"].predictor is plain.mpc.set.predictors["locked"]

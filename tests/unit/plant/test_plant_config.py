@@ -9,9 +9,10 @@ import pytest
 
 from dbc.enums import ClutchState
 from plant_node.config import PlantConfig, PlantConfigError
+from plant_node.driveline import equivalent_mass_kg
 from plant_node.gearbox import GearState
-from plant_node.params import PlantParams
-from plant_node.plant import Plant
+from plant_node.params import GRAVITY_M_S2, PlantParams
+from plant_node.plant import Plant, PlantCommands
 
 
 def test_overrides_parse_and_validate() -> None:
@@ -29,7 +30,8 @@ def test_overrides_parse_and_validate() -> None:
     [
         ({"mass": "9200"}, "plant setting mass=9200: unknown setting; valid: gear, "
          "vehicle_speed_kmh, mass_kg, grade_deg, extra_load_torque_nm, actuator_scale, "
-         "shift_noise_std_n, seed, engine_on, battery_soc"),
+         "shift_noise_std_n, seed, engine_on, battery_soc, rolling_resistance, "
+         "drag_coefficient"),
         ({"mass_kg": "heavy"}, "plant setting mass_kg=heavy: not a number, allowed "
          "1000..60000 kg"),
         ({"mass_kg": "-1"}, "plant setting mass_kg=-1: out of range, allowed 1000..60000 kg"),
@@ -93,3 +95,33 @@ def test_the_plant_node_cli_checks_its_settings_the_same_way(
     argv = [arg for item in sets for arg in ("--set", item)]
     assert cli.main(argv) == 2  # before any bus is opened
     assert capsys.readouterr().err == message + "\n"
+
+
+def _coast_decel_m_s2(**road: float) -> float:
+    """The mean acceleration over 100 ms of a truck coasting in neutral at 50 km/h."""
+    plant = Plant(PlantParams(), PlantConfig(gear=0, engine_on=False, vehicle_speed_kmh=50.0,
+                                             **road))
+    v0 = plant.measurements().vehicle_speed_m_s
+    for _ in range(100):
+        plant.advance(PlantCommands(), 1e-3)
+    return (plant.measurements().vehicle_speed_m_s - v0) / 0.1
+
+
+def test_the_road_load_coefficients_are_settings_with_table_2s_defaults() -> None:
+    vehicle = PlantParams().vehicle
+    config = PlantConfig()
+    assert (config.rolling_resistance, config.drag_coefficient) == (
+        vehicle.rolling_resistance, vehicle.drag_coefficient)
+    plant = Plant(PlantParams(), PlantConfig(rolling_resistance=0.01, drag_coefficient=0.8))
+    assert (plant.params.vehicle.rolling_resistance, plant.params.vehicle.drag_coefficient) == (
+        0.01, 0.8)
+    # eq. 6 in closed form: a coasting truck slows by g df m / m_eq more with df more
+    # rolling resistance, and by 0.5 dC_D A rho v^2 / m_eq more with more drag
+    m_eq = equivalent_mass_kg(vehicle, 25_000.0)
+    base = _coast_decel_m_s2()
+    rolling = _coast_decel_m_s2(rolling_resistance=0.010) - base
+    assert rolling == pytest.approx(-GRAVITY_M_S2 * 0.006 * 25_000.0 / m_eq, rel=2e-3)
+    v = 50.0 / 3.6
+    drag = _coast_decel_m_s2(drag_coefficient=1.0) - base
+    assert drag == pytest.approx(
+        -0.5 * 0.5 * vehicle.frontal_area_m2 * vehicle.air_density_kg_m3 * v * v / m_eq, rel=2e-3)

@@ -14,7 +14,7 @@ from dbc.enums import FailReason, Phase
 from tcu.node import FAULT_HOLD_MS, TcuNode
 
 CONTRACT = database.load()
-TCU_SENDS = ("TSC1", "MG1_CMD", "CLU_CMD", "SAC_CMD", "ETC1", "ETC2", "TCU_STAT")
+TCU_SENDS = ("TSC1", "MG1_CMD", "CLU_CMD", "SAC_CMD", "ETC1", "ETC2", "TCU_STAT", "TCU_VEH")
 
 
 def _second_tcu_frames() -> dict[str, can.Message]:

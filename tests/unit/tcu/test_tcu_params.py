@@ -5,8 +5,9 @@ from __future__ import annotations
 import pytest
 
 from plant_node.clutch import OPEN_CAPACITY_NM
+from plant_node.driveline import aerodynamic_drag_force_n
 from plant_node.engine import full_load_torque_nm
-from plant_node.params import PlantParams
+from plant_node.params import GRAVITY_M_S2, PlantParams
 from tcu.params import RAD_S_PER_RPM, TcuParams
 
 PLANT = PlantParams()
@@ -22,6 +23,14 @@ def test_gearbox_and_vehicle() -> None:
     )
     assert TCU.gearbox.input_drag_base_nm == PLANT.gearbox.drag_torque_base_nm
     assert TCU.gearbox.input_drag_nm_per_rad_s == PLANT.gearbox.drag_nm_per_rad_s
+    v, pv = TCU.vehicle, PLANT.vehicle
+    assert v.gravity_m_s2 == GRAVITY_M_S2
+    assert (v.rolling_resistance, v.drag_coefficient, v.frontal_area_m2,
+            v.air_density_kg_m3, v.wheel_inertia_kg_m2) == (
+        pv.rolling_resistance, pv.drag_coefficient, pv.frontal_area_m2,
+        pv.air_density_kg_m3, pv.wheel_inertia_kg_m2)
+    assert v.output_inertia_kg_m2 == PLANT.gearbox.output_inertia_kg_m2
+    assert v.aero_drag_n(20.0) == pytest.approx(aerodynamic_drag_force_n(pv, 20.0))
     for gear in range(1, 9):
         assert TCU.gearbox.rail_of(gear) == PLANT.gearbox.rail_of(gear)
         assert TCU.gearbox.side_of(gear) == PLANT.gearbox.side_of(gear)
