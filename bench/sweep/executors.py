@@ -21,11 +21,13 @@ outcome ``failed: ...`` with the reason.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
+import multiprocessing.forkserver
 import os
 import signal
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from types import TracebackType
 from typing import Any, Protocol
 
@@ -95,9 +97,31 @@ def _pool_worker_init() -> None:
     warm_up()
 
 
+#: The environment the pool's forkserver imports numpy and scipy under: one BLAS and
+#: OpenMP thread per worker process (what Dask's nanny sets for its workers,
+#: ``distributed.nanny.pre-spawn-environ``). A row's matrices are small (the MPC's
+#: 18 variables), so the BLAS threads add nothing to one row, but each worker's idle
+#: threads spin beside the other workers' rows: on 2 cores the pool gave 1.72x one
+#: worker with them and 1.86x without (scripts/sweep_throughput.py, docs/campaigns.md).
+#: A value the user set is kept.
+WORKER_ENVIRONMENT = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+@contextlib.contextmanager
+def _environment(defaults: Mapping[str, str]) -> Iterator[None]:
+    """``os.environ`` with ``defaults`` for the names it does not hold, restored after."""
+    added = [name for name in defaults if name not in os.environ]
+    os.environ.update({name: defaults[name] for name in added})
+    try:
+        yield
+    finally:
+        for name in added:
+            os.environ.pop(name, None)
+
+
 class PoolExecutor(_Closing):
     """A local pool of ``workers`` processes (forked from a forkserver that imported
-    the bench once)."""
+    the bench once, with one BLAS thread: :data:`WORKER_ENVIRONMENT`)."""
 
     name = "pool"
 
@@ -105,6 +129,10 @@ class PoolExecutor(_Closing):
         self.workers = workers
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload(["bench.sweep.runner"])
+        # the forkserver takes the environment it starts with to every worker; BLAS
+        # reads its thread count once, when the forkserver's preload imports numpy
+        with _environment(WORKER_ENVIRONMENT):
+            multiprocessing.forkserver.ensure_running()
         self._pool = cf.ProcessPoolExecutor(
             max_workers=workers, mp_context=context, initializer=_pool_worker_init
         )
