@@ -10,7 +10,7 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from bench import identify, scenarios, send
+from bench import scenarios, send
 from bench.export import DECODED_FORMATS, DEFAULT_FORMATS, FORMATS, check_formats, export
 from bench.files import OutputError, new_run_folder, prepare_folder, write_atomic
 from bench.progress import RunProgress
@@ -433,10 +433,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="excitation experiment over the bus -> subspace predictor file for imsr "
         "(bench identify --help)",
     )
-    ident.set_defaults(delegate=identify.main)
+    ident.set_defaults(delegate=_identify_main)
     send.add_parsers(sub)  # bench send, bench shift GEAR (bench/send.py)
     sweep_cli.add_parser(sub)  # bench sweep (bench/sweep/cli.py)
     return parser
+
+
+def _identify_main(argv: Sequence[str] | None = None) -> int:
+    # imported when asked for: identification's fitting (scipy.optimize) is not every
+    # command's start-up
+    from bench import identify
+
+    return identify.main(argv)
 
 
 def _cmd_log_export(args: argparse.Namespace) -> int:

@@ -39,7 +39,6 @@ from bench.sweep.plan import (
     parse_grid,
     parse_vary,
 )
-from bench.sweep.report import write_report
 from bench.sweep.runner import RowOutcome
 from tcu.strategies.registry import STRATEGY_NAMES
 
@@ -288,6 +287,9 @@ def main(args: argparse.Namespace) -> int:
     try:
         shifts_file.finish(lines)
         outputs.write_summary(out, data)
+        # matplotlib (the report's plots) only once there are rows to plot
+        from bench.sweep.report import write_report
+
         report = write_report(out, plan, data, lines, command, plots=not args.no_plots)
     except OutputError as exc:
         print(f"bench sweep: {exc}", file=sys.stderr)

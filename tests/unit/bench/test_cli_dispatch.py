@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from bench import cli
+from bench import cli, identify
 
 
 def _interrupted(rest: list[str]) -> int:
@@ -16,7 +16,7 @@ def test_ctrl_c_in_a_long_command_is_one_line_and_130(
     command: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     if command == "identify":
-        monkeypatch.setattr(cli.identify, "main", _interrupted)
+        monkeypatch.setattr(identify, "main", _interrupted)
     else:
         monkeypatch.setattr(cli, "_cmd_tune", _interrupted)
     assert cli.main([command, "--check"]) == 130
@@ -40,7 +40,7 @@ def test_options_of_identify_and_tune_go_to_their_own_parsers(
         seen.append(rest)
         return 0
 
-    monkeypatch.setattr(cli.identify, "main", record)
+    monkeypatch.setattr(identify, "main", record)
     monkeypatch.setattr(cli, "_cmd_tune", record)
     assert cli.main(["identify", "--out", "x.npz", "--check"]) == 0
     assert cli.main(["tune", "eso", "--check"]) == 0
