@@ -101,7 +101,8 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
             # a scenario is a state machine: one of its own for each run
             scenario=scenarios.build(spec, overrides),
             tcu=TcuLaunch(strategy, predictor=args.predictor if strategy == "imsr" else None,
-                          gear_scheduled=scheduled if strategy == "imsr" else ()),
+                          gear_scheduled=scheduled if strategy == "imsr" else (),
+                          shuffle_damping=args.shuffle_damping if strategy == "imsr" else None),
             out_dir=out,
             transport=transport,
             clock=Clock(args.clock),
@@ -379,6 +380,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="imsr: the torque MPC uses the predictors of the gear the driveline is in for "
         "these operating points (default slip,locked; tcu --gear-scheduled); without the "
         "option: 5th gear's in every gear (docs/imsr.md)",
+    )
+    run.add_argument(
+        "--shuffle-damping",
+        type=float,
+        default=None,
+        metavar="ZETA",
+        help="imsr, experimental: the EM adds damping ratio ZETA to the driveline shuffle in "
+        "unload and recovery (tcu --shuffle-damping; default off; docs/imsr.md)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

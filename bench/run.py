@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import json
+import math
 import sys
 import time
 from collections.abc import Callable, Mapping
@@ -92,6 +93,8 @@ class TcuLaunch:
     :param gear_scheduled: imsr: the operating points whose predictors are the
         driveline's gear's (``tcu --gear-scheduled POINTS``; empty: 5th's).
     :param predictor: imsr's predictor file (``None``: the shipped one).
+    :param shuffle_damping: imsr, experimental: the damping ratio the EM adds to the
+        driveline shuffle (``tcu --shuffle-damping ZETA``; ``None``: off).
     """
 
     def __post_init__(self) -> None:
@@ -99,6 +102,12 @@ class TcuLaunch:
             raise RunError("--predictor is for the imsr strategy")
         if self.gear_scheduled and self.strategy != "imsr":
             raise RunError("--gear-scheduled is for the imsr strategy")
+        if self.shuffle_damping is not None:
+            if self.strategy != "imsr":
+                raise RunError("--shuffle-damping is for the imsr strategy")
+            if not (math.isfinite(self.shuffle_damping) and self.shuffle_damping >= 0.0):
+                raise RunError(
+                    f"--shuffle-damping must be a ratio >= 0, not {self.shuffle_damping:g}")
 
     @property
     def uses_predictor(self) -> bool:
@@ -123,6 +132,7 @@ class TcuLaunch:
     predictor: str | None = None
     excite_gear: int | None = None
     gear_scheduled: tuple[str, ...] = ()
+    shuffle_damping: float | None = None
 
     @property
     def label(self) -> str:
@@ -136,6 +146,8 @@ class TcuLaunch:
             out += ["--predictor", self.predictor]
         if self.gear_scheduled:
             out += ["--gear-scheduled", ",".join(self.gear_scheduled)]
+        if self.shuffle_damping is not None:
+            out += ["--shuffle-damping", repr(self.shuffle_damping)]
         if self.excite is not None:
             out += ["--excite", self.excite, "--excite-seed", str(self.excite_seed),
                     "--excite-duration", repr(self.excite_duration_s)]
@@ -150,7 +162,8 @@ class TcuLaunch:
             core = ExcitationCore.at(self.excite, self.excite_duration_s, self.excite_seed,
                                      gear=self.excite_gear)
         return TcuNode(contract, self.strategy, core=core, predictor=self.predictor,
-                       gear_scheduled=self.gear_scheduled)
+                       gear_scheduled=self.gear_scheduled,
+                       shuffle_damping=self.shuffle_damping)
 
 
 @dataclass(frozen=True)
@@ -291,6 +304,8 @@ class RunResult:
     #: imsr: the operating points whose predictors were the driveline's gear's
     #: (``--gear-scheduled``; empty: 5th's in every gear), ``None`` for the others
     predictor_gear_scheduled: list[str] | None = None
+    #: imsr with ``--shuffle-damping``: the damping ratio the EM added (``None``: off)
+    shuffle_damping: float | None = None
     date: str = ""
     #: the run's log, relative to the run folder ("" when it was not kept)
     log: str = ""
@@ -335,6 +350,8 @@ class RunResult:
             "predictor_gear_scheduled": self.predictor_gear_scheduled,
             "date": self.date,
         }
+        if self.shuffle_damping is not None:
+            out["shuffle_damping"] = self.shuffle_damping
         if self.interrupted:
             out["interrupted"] = True
         if self.error:
@@ -449,6 +466,7 @@ def run_one(
         predictor_sha256=spec.tcu.predictor_sha256(),
         predictor_gear_scheduled=(list(spec.tcu.gear_scheduled) if spec.tcu.uses_predictor
                                   else None),
+        shuffle_damping=spec.tcu.shuffle_damping,
         date=date,
         log=str(log_path.relative_to(spec.out_dir)) if spec.keep_log else "",
         interrupted=interrupted,

@@ -57,6 +57,15 @@ def build_parser() -> argparse.ArgumentParser:
         "option: the reference gear's (5th) in every gear (docs/imsr.md)",
     )
     parser.add_argument(
+        "--shuffle-damping",
+        type=float,
+        default=None,
+        metavar="ZETA",
+        help="imsr, experimental: the EM adds damping ratio ZETA to the driveline shuffle "
+        "in unload and recovery (tcu/imsr/shuffle_damper.py; default off; docs/imsr.md, "
+        "\"Shuffle damping\")",
+    )
+    parser.add_argument(
         "--command-source",
         action="append",
         metavar="NODE",
@@ -97,6 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(exc))
     if scheduled and args.strategy != "imsr":
         parser.error("--gear-scheduled is for --strategy imsr")
+    if args.shuffle_damping is not None:
+        if args.strategy != "imsr":
+            parser.error("--shuffle-damping is for --strategy imsr")
+        if not (math.isfinite(args.shuffle_damping) and args.shuffle_damping >= 0.0):
+            parser.error(f"--shuffle-damping must be a ratio >= 0, not {args.shuffle_damping:g}")
     if args.strategy == "imsr" and args.excite is None:
         try:  # checked before the bus opens; imsr without its MPC would not be imsr
             load_predictors(args.predictor)
@@ -121,6 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         predictor=args.predictor,
         core=core,
         gear_scheduled=scheduled,
+        shuffle_damping=args.shuffle_damping,
     )
     status, _ = run_node("tcu", contract, node, args, master=False)
     return status

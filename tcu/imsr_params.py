@@ -215,6 +215,29 @@ class TorqueMpcCalibration:
 
 
 @dataclass(frozen=True, slots=True)
+class ShuffleDampingCalibration:
+    """Active damping of the driveline shuffle by the EM in unload and recovery [C]
+    (:mod:`tcu.imsr.shuffle_damper`).
+
+    The shuffle is the input side (EM, input shaft, the engine when its clutch is
+    locked) swinging against the vehicle on the driveshaft's compliance: 4-13 Hz by
+    gear, with the plant's own damping ratio about 0.1. The input and output shafts
+    swing together (the gearbox is stiff), so neither the MPC's outputs (slip, input
+    torque) nor the input-torque rate that bounds the jerk see it; the vehicle feels it.
+    The damper adds ``damping_ratio`` to that mode: an EM torque against the twist
+    rate of the driveshaft (output-shaft speed minus the wheels' speed from LMC_STAT's
+    vehicle speed, referred to the output), with the gain of a viscous damper of that
+    ratio on the mode's nominal stiffness and inertia in the gear. The ratio is the
+    best of a sweep (docs/imsr.md, "Shuffle damping"); ``max_torque_nm`` keeps the
+    correction a small share of the EM's 600 Nm.
+    """
+
+    enabled: bool = False
+    damping_ratio: float = 0.5
+    max_torque_nm: float = 150.0
+
+
+@dataclass(frozen=True, slots=True)
 class EngineMatchCalibration:
     """Engine speed matched by TSC1 speed control while the clutch is open
     (:mod:`tcu.imsr.engine_match`) [C].
@@ -295,6 +318,7 @@ class ImsrParams:
     sync: SyncLqCalibration = field(default_factory=SyncLqCalibration)
     torque_mpc: TorqueMpcCalibration = field(default_factory=TorqueMpcCalibration)
     engine_match: EngineMatchCalibration = field(default_factory=EngineMatchCalibration)
+    shuffle_damping: ShuffleDampingCalibration = field(default_factory=ShuffleDampingCalibration)
     #: Predictor file of the torque MPC; ``None``: the shipped
     #: ``tcu/data/spc_predictor.npz`` (:func:`tcu.predictor.load_predictors`).
     predictor_path: str | None = None

@@ -48,7 +48,7 @@ from dbc.j1939 import percent_torque_nm
 from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import BusReport, CanNode, StepTimes
 from tcu.core import TcuCore, TcuOutputs
-from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
+from tcu.imsr_params import ImsrParams, ShuffleDampingCalibration, TorqueMpcCalibration
 from tcu.params import TcuParams
 from tcu.signals import TcuInputs
 from tcu.strategies import imsr
@@ -177,7 +177,9 @@ class TcuNode(CanNode):
     :param core: run this instead of the shift control (identification mode).
     :param gear_scheduled: imsr only: the operating points whose predictors are the
         driveline's gear's (``TorqueMpcCalibration.gear_scheduled``; empty: 5th's).
-    :raises ValueError: for a strategy that is not available.
+    :param shuffle_damping: imsr only: the damping ratio the EM adds to the driveline
+        shuffle in unload and recovery (:mod:`tcu.imsr.shuffle_damper`); ``None``: off.
+    :raises ValueError: for a strategy that is not available, a damping ratio below 0.
     """
 
     def __init__(
@@ -189,6 +191,7 @@ class TcuNode(CanNode):
         predictor: str | None = None,
         core: Core | None = None,
         gear_scheduled: tuple[str, ...] = (),
+        shuffle_damping: float | None = None,
     ) -> None:
         if strategy not in STRATEGIES:
             raise ValueError(
@@ -200,10 +203,19 @@ class TcuNode(CanNode):
         super().__init__(contract, ["TCU"], CONSUMES, allowed_senders=allowed)
         self.strategy = strategy
         built = None
-        if strategy == "imsr" and (predictor is not None or gear_scheduled):
+        if shuffle_damping is not None and strategy != "imsr":
+            raise ValueError("shuffle damping is for the imsr strategy")
+        if strategy == "imsr" and (
+            predictor is not None or gear_scheduled or shuffle_damping is not None
+        ):
             mpc_cal = dataclasses.replace(TorqueMpcCalibration(), gear_scheduled=gear_scheduled)
+            damping = ShuffleDampingCalibration()
+            if shuffle_damping is not None:
+                damping = dataclasses.replace(
+                    damping, enabled=True, damping_ratio=shuffle_damping)
             built = imsr.build(params or TcuParams(),
-                               ImsrParams(predictor_path=predictor, torque_mpc=mpc_cal))
+                               ImsrParams(predictor_path=predictor, torque_mpc=mpc_cal,
+                                          shuffle_damping=damping))
         self.core: Core = core if core is not None else TcuCore(params, strategy, strategy=built)
         self.reference_torque_nm = contract.reference_torque_nm()
         self._latest: dict[str, Mapping[str, float]] = {}

@@ -241,6 +241,10 @@ class VehicleNominal:
     wheel_inertia_kg_m2: float = 160.0
     #: Gearbox output (main) shaft [N].
     output_inertia_kg_m2: float = 0.2
+    #: Torsional stiffness of the propeller and half shafts, referred to the gearbox
+    #: output [N] (plant: DrivelineParams): the spring of the driveline shuffle, which
+    #: IMSR's shuffle damper (:mod:`tcu.imsr.shuffle_damper`) sizes its gain on.
+    driveshaft_stiffness_nm_per_rad: float = 1.21e4
 
     def aero_drag_n(self, speed_m_s: float) -> float:
         """Aerodynamic drag 0.5 C_D A_f rho V |V|, N.

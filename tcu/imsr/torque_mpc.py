@@ -51,6 +51,7 @@ from dbc.enums import ClutchMode, ClutchState, EmMode, EngineOverrideMode, Phase
 from tcu.blocks import clamp
 from tcu.imsr.engine_match import EngineSpeedMatch
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
+from tcu.imsr.shuffle_damper import ShuffleDamper
 from tcu.imsr.spc import SubspacePredictor
 from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
 from tcu.mass_grade import jerk_bound_mass_kg
@@ -254,6 +255,9 @@ class _MpcPhase(PhaseController):
     def __init__(self, params: TcuParams, imsr: ImsrParams, mpc: TorqueMpc,
                  fallback: PhaseController) -> None:
         self.params, self.cal, self.mpc, self.fallback = params, imsr.torque_mpc, mpc, fallback
+        #: the EM's term against the driveline shuffle, on top of the MPC's EM torque
+        #: (the MPC's own plan, ``_u_model``, stays without it)
+        self.damper = ShuffleDamper(params, imsr.shuffle_damping)
         self._next_ms = 0
         self._held = ActuatorCommands()
         self._u_model = np.zeros(3)
@@ -433,9 +437,10 @@ class TorqueUnloadMpc(_MpcPhase):
         capacity = (self._capacity(inputs, engine, left_e)
                     if self._engine_connected and not self._opened else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
+        damping = self.damper.torque_nm(tcu, inputs.context.source_gear)
         self._held = ActuatorCommands(
             engine_torque_request_nm=engine,
-            em_torque_request_nm=clamp(float(u[2]), em_min, em_max),
+            em_torque_request_nm=clamp(float(u[2]) + damping, em_min, em_max),
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity,
         )
@@ -672,13 +677,14 @@ class TorqueRecoveryMpc(_MpcPhase):
         self._u_model = np.array([engine, capacity, float(u[2])])
         connected = t.engine_connected
         speed = self._speed_rpm if self.stage in ("match", "close") else 0.0
+        damping = self.damper.torque_nm(tcu, inputs.context.target_gear)
         self._held = ActuatorCommands(
             engine_override_mode=(EngineOverrideMode.SPEED_CONTROL if speed > 0.0
                                   else EngineOverrideMode.TORQUE_CONTROL),
             engine_torque_request_nm=engine if connected and speed <= 0.0 else 0.0,
             engine_speed_request_rpm=speed,
             em_mode=EmMode.TORQUE,
-            em_torque_request_nm=clamp(float(u[2]), em_min, em_max),
+            em_torque_request_nm=clamp(float(u[2]) + damping, em_min, em_max),
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=max(capacity, 0.0),
         )
