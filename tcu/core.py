@@ -324,7 +324,7 @@ class TcuCore:
             target_gear=ctx.target_gear if ctx else 0,
             feedback_valid=inputs.feedback_valid,
             feedback_valid_for_ms=valid_for,
-            input_torque_nm=input_torque_estimate_nm(inputs),
+            input_torque_nm=input_torque_estimate_nm(inputs) - self._previous.em_damping_nm,
             engine_running=engine_running(inputs, self.params),
             clutch_capacity_nm=inputs.clutch_capacity_nm,
             clutch_locked=inputs.clutch_state is ClutchState.LOCKED,

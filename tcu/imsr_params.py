@@ -217,7 +217,7 @@ class TorqueMpcCalibration:
 @dataclass(frozen=True, slots=True)
 class ShuffleDampingCalibration:
     """Active damping of the driveline shuffle by the EM in unload and recovery [C]
-    (:mod:`tcu.imsr.shuffle_damper`).
+    (:mod:`tcu.imsr.shuffle_damper`); experimental, off unless ``--shuffle-damping``.
 
     The shuffle is the input side (EM, input shaft, the engine when its clutch is
     locked) swinging against the vehicle on the driveshaft's compliance: 4-13 Hz by
@@ -227,13 +227,15 @@ class ShuffleDampingCalibration:
     The damper adds ``damping_ratio`` to that mode: an EM torque against the twist
     rate of the driveshaft (output-shaft speed minus the wheels' speed from LMC_STAT's
     vehicle speed, referred to the output), with the gain of a viscous damper of that
-    ratio on the mode's nominal stiffness and inertia in the gear. The ratio is the
-    best of a sweep (docs/imsr.md, "Shuffle damping"); ``max_torque_nm`` keeps the
-    correction a small share of the EM's 600 Nm.
+    ratio on the mode's nominal stiffness and inertia in the gear. 1.2 is the best of
+    ``scripts/shuffle_damping_sweep.py`` over 0.2-1.5 (15 of 17 shifts of the shipped
+    scenarios under 10 m/s^3, against 12 without); off by default because on the
+    robustness grid it leaves 6 runs invalid against 4 (docs/imsr.md, "Shuffle
+    damping"). ``max_torque_nm`` keeps the correction a quarter of the EM's 600 Nm.
     """
 
     enabled: bool = False
-    damping_ratio: float = 0.5
+    damping_ratio: float = 1.2
     max_torque_nm: float = 150.0
 
 

@@ -148,6 +148,10 @@ class ActuatorCommands:
     clutch_capacity_request_nm: float = 0.0
     shift_motor_voltage_v: float = 0.0
     shift_motor_enable: bool = False
+    #: The share of ``em_torque_request_nm`` that is active damping of the driveline
+    #: shuffle (imsr's experimental shuffle damper), Nm: zero-mean, so the sequencer
+    #: judges the drive torque without it.
+    em_damping_nm: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

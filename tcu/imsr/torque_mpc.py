@@ -258,6 +258,8 @@ class _MpcPhase(PhaseController):
         #: the EM's term against the driveline shuffle, on top of the MPC's EM torque
         #: (the MPC's own plan, ``_u_model``, stays without it)
         self.damper = ShuffleDamper(params, imsr.shuffle_damping)
+        #: the damper's share of the last EM command, Nm (after the EM's limits)
+        self._damping_nm = 0.0
         self._next_ms = 0
         self._held = ActuatorCommands()
         self._u_model = np.zeros(3)
@@ -309,6 +311,7 @@ class _MpcPhase(PhaseController):
         self._next_ms = inputs.now_ms
         self._held = inputs.previous
         self._ref_torque = input_torque_estimate_nm(inputs.tcu)
+        self._damping_nm = 0.0
 
 
 class TorqueUnloadMpc(_MpcPhase):
@@ -402,6 +405,9 @@ class TorqueUnloadMpc(_MpcPhase):
         fallback = self.fallback.update(inputs)
         tcu = inputs.tcu
         y = measured_outputs(tcu)
+        # the MPC sees the input torque without the damper's share: its plan is the
+        # drive torque, and it would otherwise answer the damper's swing as an error
+        y[1] -= self._damping_nm
         if self._engine_connected and tcu.clutch_state is ClutchState.OPEN:
             self._opened = True  # the clutch is open: the engine is off line
         engine_max, em_min, em_max = self._limits(inputs)
@@ -437,12 +443,16 @@ class TorqueUnloadMpc(_MpcPhase):
         capacity = (self._capacity(inputs, engine, left_e)
                     if self._engine_connected and not self._opened else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
-        damping = self.damper.torque_nm(tcu, inputs.context.source_gear)
+        em = clamp(float(u[2]), em_min, em_max)
+        em_damped = clamp(em + self.damper.torque_nm(tcu, inputs.context.source_gear),
+                          em_min, em_max)
+        self._damping_nm = damping = em_damped - em
         self._held = ActuatorCommands(
             engine_torque_request_nm=engine,
-            em_torque_request_nm=clamp(float(u[2]) + damping, em_min, em_max),
+            em_torque_request_nm=em_damped,
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=capacity,
+            em_damping_nm=damping,
         )
         if self._engine_connected and capacity == 0.0 and left_e <= 0.0:
             self._opened = True  # the clutch opens now: the engine goes off line
@@ -563,6 +573,9 @@ class TorqueRecoveryMpc(_MpcPhase):
         fallback = self.fallback.update(inputs)
         tcu, t = inputs.tcu, inputs.targets
         y = measured_outputs(tcu)
+        # the MPC sees the input torque without the damper's share: its plan is the
+        # drive torque, and it would otherwise answer the damper's swing as an error
+        y[1] -= self._damping_nm
         running = engine_running(tcu, self.params)
         self._stage_transitions(inputs, float(y[0]), running)
         engine_max, em_min, em_max = self._limits(inputs)
@@ -677,16 +690,20 @@ class TorqueRecoveryMpc(_MpcPhase):
         self._u_model = np.array([engine, capacity, float(u[2])])
         connected = t.engine_connected
         speed = self._speed_rpm if self.stage in ("match", "close") else 0.0
-        damping = self.damper.torque_nm(tcu, inputs.context.target_gear)
+        em = clamp(float(u[2]), em_min, em_max)
+        em_damped = clamp(em + self.damper.torque_nm(tcu, inputs.context.target_gear),
+                          em_min, em_max)
+        self._damping_nm = damping = em_damped - em
         self._held = ActuatorCommands(
             engine_override_mode=(EngineOverrideMode.SPEED_CONTROL if speed > 0.0
                                   else EngineOverrideMode.TORQUE_CONTROL),
             engine_torque_request_nm=engine if connected and speed <= 0.0 else 0.0,
             engine_speed_request_rpm=speed,
             em_mode=EmMode.TORQUE,
-            em_torque_request_nm=clamp(float(u[2]) + damping, em_min, em_max),
+            em_torque_request_nm=em_damped,
             clutch_mode=ClutchMode.CAPACITY_CONTROL if capacity > 0.0 else ClutchMode.OPEN,
             clutch_capacity_request_nm=max(capacity, 0.0),
+            em_damping_nm=damping,
         )
         return self._held
 
