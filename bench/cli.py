@@ -32,8 +32,11 @@ from dbc import busload, database
 from dbc.cli_common import Clock
 from dbc.errors import BusLayerError
 from dbc.runtime import StopFlag, parse_session, session_from_env
+from tcu.imsr_params import ShuffleDampingCalibration
 from tcu.predictor import parse_scheduled_points
 from tcu.strategies.registry import STRATEGY_NAMES
+
+SHUFFLE_DAMPING_DEFAULT = ShuffleDampingCalibration().damping_ratio
 
 #: exit status when every run ran but a verdict is invalid (docs/design.md section 9)
 EXIT_INVALID = 3
@@ -386,8 +389,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="ZETA",
-        help="imsr, experimental: the EM adds damping ratio ZETA to the driveline shuffle in "
-        "unload and recovery (tcu --shuffle-damping; default off; docs/imsr.md)",
+        help="imsr: the damping ratio the EM adds to the driveline shuffle in unload and "
+        f"recovery (tcu --shuffle-damping; default {SHUFFLE_DAMPING_DEFAULT:g}; 0: off; "
+        "docs/imsr.md)",
     )
     run.add_argument("--no-plots", action="store_true", help="skip the plots")
     run.add_argument(

@@ -64,6 +64,7 @@ from dbc.transport import (
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 from tcu.excitation import ExcitationCore
+from tcu.imsr_params import ShuffleDampingCalibration
 from tcu.node import TcuNode
 from tcu.predictor import PredictorError, load_predictors
 
@@ -93,8 +94,8 @@ class TcuLaunch:
     :param gear_scheduled: imsr: the operating points whose predictors are the
         driveline's gear's (``tcu --gear-scheduled POINTS``; empty: 5th's).
     :param predictor: imsr's predictor file (``None``: the shipped one).
-    :param shuffle_damping: imsr, experimental: the damping ratio the EM adds to the
-        driveline shuffle (``tcu --shuffle-damping ZETA``; ``None``: off).
+    :param shuffle_damping: imsr: the damping ratio the EM adds to the driveline
+        shuffle (``tcu --shuffle-damping ZETA``, 0 off; ``None``: the calibration's).
     """
 
     def __post_init__(self) -> None:
@@ -133,6 +134,15 @@ class TcuLaunch:
     excite_gear: int | None = None
     gear_scheduled: tuple[str, ...] = ()
     shuffle_damping: float | None = None
+
+    def effective_shuffle_damping(self) -> float | None:
+        """The damping ratio the TCU runs with (imsr; 0: off), ``None`` for the others."""
+        if not self.uses_predictor:
+            return None
+        if self.shuffle_damping is not None:
+            return self.shuffle_damping
+        default = ShuffleDampingCalibration()
+        return default.damping_ratio if default.enabled else 0.0
 
     @property
     def label(self) -> str:
@@ -304,7 +314,8 @@ class RunResult:
     #: imsr: the operating points whose predictors were the driveline's gear's
     #: (``--gear-scheduled``; empty: 5th's in every gear), ``None`` for the others
     predictor_gear_scheduled: list[str] | None = None
-    #: imsr with ``--shuffle-damping``: the damping ratio the EM added (``None``: off)
+    #: imsr: the damping ratio the EM added to the shuffle (0: off), ``None`` for the
+    #: other strategies
     shuffle_damping: float | None = None
     date: str = ""
     #: the run's log, relative to the run folder ("" when it was not kept)
@@ -466,7 +477,7 @@ def run_one(
         predictor_sha256=spec.tcu.predictor_sha256(),
         predictor_gear_scheduled=(list(spec.tcu.gear_scheduled) if spec.tcu.uses_predictor
                                   else None),
-        shuffle_damping=spec.tcu.shuffle_damping,
+        shuffle_damping=spec.tcu.effective_shuffle_damping(),
         date=date,
         log=str(log_path.relative_to(spec.out_dir)) if spec.keep_log else "",
         interrupted=interrupted,

@@ -5,7 +5,7 @@ time and max jerk, the worst |max jerk| and the shifts under 10 m/s^3, beside pi
     .venv/bin/python scripts/shuffle_damping_sweep.py [--zeta 0 0.2 0.5 1.0] [SCENARIO ...]
 
 Each value is one ``bench run --strategy imsr --transport inproc --no-plots
---shuffle-damping ZETA`` (0: the option left out, the shipped default) over the
+--shuffle-damping ZETA`` (0: off; the shipped default is 1.2) over the
 scenarios (default sim1, sim2-heavy, sim2-light, bench-accel, bench-decel); pid once,
 for the times. Runs are deterministic, so the figures are the machine's only in
 their wall time, which is not printed.
@@ -30,7 +30,7 @@ def shifts(strategy: str, zeta: float, scenarios: list[str]) -> list[tuple[str, 
                 "--transport", "inproc", "--no-plots", "--out", out]
         for name in scenarios:
             argv += ["--scenario", name]
-        if zeta > 0.0:
+        if strategy == "imsr":
             argv += ["--shuffle-damping", repr(zeta)]
         done = subprocess.run(argv, capture_output=True, text=True, check=False)
         metrics = Path(out) / "metrics.json"
@@ -44,7 +44,7 @@ def shifts(strategy: str, zeta: float, scenarios: list[str]) -> list[tuple[str, 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--zeta", type=float, nargs="+", default=[0.0, 0.2, 0.5, 1.0])
+    parser.add_argument("--zeta", type=float, nargs="+", default=[0.0, 0.3, 0.8, 1.2, 1.5])
     parser.add_argument("scenarios", nargs="*", default=SCENARIOS)
     args = parser.parse_args()
     pid = shifts("pid", 0.0, args.scenarios)

@@ -11,6 +11,7 @@ from dbc import database
 from dbc.cli_common import add_bus_arguments
 from dbc.node_main import EXIT_FAILED, run_node
 from tcu.excitation import EXPERIMENTS, ExcitationCore
+from tcu.imsr_params import ShuffleDampingCalibration
 from tcu.node import TcuNode
 from tcu.params import TcuParams
 from tcu.predictor import (
@@ -20,6 +21,8 @@ from tcu.predictor import (
     parse_scheduled_points,
 )
 from tcu.strategies.registry import STRATEGY_NAMES
+
+SHUFFLE_DAMPING_DEFAULT = ShuffleDampingCalibration().damping_ratio
 
 #: operating points of the identification mode
 EXCITE_POINTS = tuple(EXPERIMENTS)
@@ -61,9 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         metavar="ZETA",
-        help="imsr, experimental: the EM adds damping ratio ZETA to the driveline shuffle "
-        "in unload and recovery (tcu/imsr/shuffle_damper.py; default off; docs/imsr.md, "
-        "\"Shuffle damping\")",
+        help="imsr: the damping ratio the EM adds to the driveline shuffle in unload and "
+        f"recovery (tcu/imsr/shuffle_damper.py; default {SHUFFLE_DAMPING_DEFAULT:g}; 0: "
+        "off; docs/imsr.md, \"Shuffle damping\")",
     )
     parser.add_argument(
         "--command-source",

@@ -217,7 +217,7 @@ class TorqueMpcCalibration:
 @dataclass(frozen=True, slots=True)
 class ShuffleDampingCalibration:
     """Active damping of the driveline shuffle by the EM in unload and recovery [C]
-    (:mod:`tcu.imsr.shuffle_damper`); experimental, off unless ``--shuffle-damping``.
+    (:mod:`tcu.imsr.shuffle_damper`); ``--shuffle-damping ZETA`` sets the ratio, 0 off.
 
     The shuffle is the input side (EM, input shaft, the engine when its clutch is
     locked) swinging against the vehicle on the driveshaft's compliance: 4-13 Hz by
@@ -228,13 +228,13 @@ class ShuffleDampingCalibration:
     rate of the driveshaft (output-shaft speed minus the wheels' speed from LMC_STAT's
     vehicle speed, referred to the output), with the gain of a viscous damper of that
     ratio on the mode's nominal stiffness and inertia in the gear. 1.2 is the best of
-    ``scripts/shuffle_damping_sweep.py`` over 0.2-1.5 (15 of 17 shifts of the shipped
-    scenarios under 10 m/s^3, against 12 without); off by default because on the
-    robustness grid it leaves 6 runs invalid against 4 (docs/imsr.md, "Shuffle
+    ``scripts/shuffle_damping_sweep.py`` over 0.2-1.5 on the shipped scenarios (15 of
+    17 shifts under 10 m/s^3, against 12 without, the same total time); held out, the
+    robustness grid and the shipped campaign confirm it (docs/imsr.md, "Shuffle
     damping"). ``max_torque_nm`` keeps the correction a quarter of the EM's 600 Nm.
     """
 
-    enabled: bool = False
+    enabled: bool = True
     damping_ratio: float = 1.2
     max_torque_nm: float = 150.0
 
@@ -297,6 +297,15 @@ class EngineMatchCalibration:
     #: and the release slips it by 200 rpm under hundreds of Nm (some 700 J).
     unload_reserve_nm: float = 500.0
     unload_open_torque_nm: float = 40.0
+    #: Unload, overrun (the engine's torque below -``unload_open_torque_nm``): a dragged
+    #: engine (its friction and the match's governor, -100 to -250 Nm) never comes
+    #: within the open threshold, and a clutch that waits for it timed the unload out
+    #: (400 ms: 3 of the robustness grid's 4 invalid runs, sim2-heavy on -8 deg). This
+    #: long after the envelopes end (the engine's 20 ms delay and 20 ms lag) the
+    #: capacity drops to what holds the engine's drag (the reserve above it carries
+    #: nothing while the clutch is locked), then falls at the jerk bound's torque
+    #: rate, and the clutch opens when it is gone, ms.
+    unload_release_after_ms: float = 40.0
     #: Recovery, locked: the engine's torque ramp as a multiple of the jerk bound's
     #: input torque rate. After a matched lock the EM carries the input torque (up to
     #: its limit) and hands it back while the engine rises: the engine may rise by the

@@ -178,7 +178,8 @@ class TcuNode(CanNode):
     :param gear_scheduled: imsr only: the operating points whose predictors are the
         driveline's gear's (``TorqueMpcCalibration.gear_scheduled``; empty: 5th's).
     :param shuffle_damping: imsr only: the damping ratio the EM adds to the driveline
-        shuffle in unload and recovery (:mod:`tcu.imsr.shuffle_damper`); ``None``: off.
+        shuffle in unload and recovery (:mod:`tcu.imsr.shuffle_damper`; 0: off);
+        ``None``: the calibration's (``ShuffleDampingCalibration``).
     :raises ValueError: for a strategy that is not available, a damping ratio below 0.
     """
 
@@ -212,7 +213,7 @@ class TcuNode(CanNode):
             damping = ShuffleDampingCalibration()
             if shuffle_damping is not None:
                 damping = dataclasses.replace(
-                    damping, enabled=True, damping_ratio=shuffle_damping)
+                    damping, enabled=shuffle_damping > 0.0, damping_ratio=shuffle_damping)
             built = imsr.build(params or TcuParams(),
                                ImsrParams(predictor_path=predictor, torque_mpc=mpc_cal,
                                           shuffle_damping=damping))

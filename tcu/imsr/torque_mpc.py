@@ -333,6 +333,10 @@ class TorqueUnloadMpc(_MpcPhase):
         self._start_ms = 0
         self._envelope_ms = 1.0
         self._start_u = np.zeros(3)
+        #: when the engine's envelope ended (ms; ``None`` before) and the capacity a
+        #: release in overrun starts from, Nm (:meth:`_capacity`)
+        self._envelope_end_ms: int | None = None
+        self._release_nm = 0.0
 
     def reset(self, inputs: PhaseInputs) -> None:
         self._start(inputs)
@@ -347,6 +351,8 @@ class TorqueUnloadMpc(_MpcPhase):
         self._u_model = np.array([engine if self._engine_connected else 0.0,
                                   prev.clutch_capacity_request_nm, prev.em_torque_request_nm])
         self._requests.clear()
+        self._envelope_end_ms = None
+        self._release_nm = 0.0
         self._start_ms = inputs.now_ms
         self._opened = not self._engine_connected
         self.match.reset()
@@ -369,7 +375,8 @@ class TorqueUnloadMpc(_MpcPhase):
             within = self._envelope_ms * max(0.0, 1.0 - em_max / max(total, 1.0))
             self._engine_envelope_ms = clamp(within, m.engine_unload_min_ms, self._envelope_ms)
 
-    def _capacity(self, inputs: PhaseInputs, engine_request: float, left: float) -> float:
+    def _capacity(self, inputs: PhaseInputs, engine_request: float, left: float,
+                  rate: float) -> float:
         """The clutch follows the engine torque down and opens once it is gone: static
         capacity ``margin max(|T_e req(t - delay)|, |T_e|) + reserve left`` with the
         reserve (the engine's inertia torque in the shuffle, SupervisorParams) ramped
@@ -391,11 +398,27 @@ class TorqueUnloadMpc(_MpcPhase):
         if m.enabled:
             if left <= 0.0 and torque <= m.unload_open_torque_nm:
                 return 0.0  # the engine's torque is gone: open at once
+            overrun = inputs.tcu.engine_torque_nm < -m.unload_open_torque_nm
+            if left > 0.0 or not overrun:
+                self._envelope_end_ms = None
+            elif self._envelope_end_ms is None:
+                self._envelope_end_ms = now
+            elif now - self._envelope_end_ms >= m.unload_release_after_ms:
+                # overrun: the engine's drag stays. The locked clutch carries that drag
+                # only, so the reserve above it goes at once (no torque changes; a
+                # positive engine torque still falling keeps its reserve: the tip-out's
+                # inertia torque needs it); the rest falls at the jerk rate and the
+                # clutch slips the engine off line
+                step = rate * self.mpc.sample_ms * 1e-3
+                held = cal.clutch_margin * abs(inputs.tcu.engine_torque_nm)
+                self._release_nm = max(min(self._release_nm, held) - step, 0.0)
+                return self._release_nm if self._release_nm >= 1.0 else 0.0
             reserve = m.unload_reserve_nm
         else:
             reserve = self.params.supervisor.clutch_reserve_nm * left
         capacity = min((cal.clutch_margin * torque + reserve) / c.static_to_kinetic,
                        c.max_capacity_nm)
+        self._release_nm = capacity  # where a release would start from
         return capacity if capacity >= 1.0 else 0.0
 
     def update(self, inputs: PhaseInputs) -> ActuatorCommands:
@@ -440,7 +463,7 @@ class TorqueUnloadMpc(_MpcPhase):
         if u is None:
             return self._fallback(fallback)
         engine = float(u[0])
-        capacity = (self._capacity(inputs, engine, left_e)
+        capacity = (self._capacity(inputs, engine, left_e, rate)
                     if self._engine_connected and not self._opened else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
         em = clamp(float(u[2]), em_min, em_max)

@@ -1,7 +1,9 @@
-"""imsr's experimental shuffle damper in a closed loop (plant, TCU and bench in one
-process): on sim2-heavy's 4->5, whose largest jerk is the shuffle after the clutch
-locks, the damper lowers |max jerk| under 10 m/s^3; the option reaches the TCU's
-recovery and unload, is refused where it means nothing, and is in metrics.json."""
+"""imsr's shuffle damper in a closed loop (plant, TCU and bench in one process): on
+sim2-light's 4->5, whose largest jerk is the shuffle after the clutch locks, the
+damper (the default) brings |max jerk| from about 25 to under 10 m/s^3 without
+lengthening the shift (the sequencer judges the drive torque); the option reaches
+the TCU's unload and recovery, 0 switches it off, it is refused where it means
+nothing, and metrics.json records it."""
 
 from __future__ import annotations
 
@@ -18,24 +20,25 @@ from tcu.core import TcuCore
 from tcu.imsr.torque_mpc import TorqueRecoveryMpc, TorqueUnloadMpc
 
 
-def _sim2_heavy(out: Path, *extra: str) -> dict[str, object]:
-    assert cli.main(["run", "--scenario", "sim2-heavy", "--strategy", "imsr", "--transport",
+def _sim2_light(out: Path, *extra: str) -> dict[str, object]:
+    assert cli.main(["run", "--scenario", "sim2-light", "--strategy", "imsr", "--transport",
                      "inproc", "--no-plots", "--out", str(out), *extra]) == 0
     run: dict[str, object] = json.loads((out / "metrics.json").read_text())["runs"][0]
     return run
 
 
-def test_the_damper_brings_sim2_heavys_shuffle_under_10(tmp_path: Path) -> None:
-    off = _sim2_heavy(tmp_path / "off")
-    on = _sim2_heavy(tmp_path / "on", "--shuffle-damping", "0.5")
+def test_the_damper_brings_sim2_lights_shuffle_under_10(tmp_path: Path) -> None:
+    off = _sim2_light(tmp_path / "off", "--shuffle-damping", "0")
+    on = _sim2_light(tmp_path / "on")
     assert off["valid"] and on["valid"]
     (shift_off,), (shift_on,) = off["shifts"], on["shifts"]  # type: ignore[misc]
     assert shift_off["completed"] and shift_on["completed"]
-    # without it the shuffle after the lock is the shift's largest jerk (10.8 m/s^3)
-    assert abs(shift_off["max_jerk"]) > 10.0
+    # without it the shuffle after the lock is the shift's largest jerk (24.9 m/s^3)
+    assert abs(shift_off["max_jerk"]) > 20.0
     assert abs(shift_on["max_jerk"]) < 10.0
-    assert abs(shift_on["max_jerk"]) < abs(shift_off["max_jerk"]) - 1.0
-    assert "shuffle_damping" not in off and on["shuffle_damping"] == 0.5
+    # not bought with time: the unload and recovery exits see the drive torque
+    assert shift_on["total_ms"] <= shift_off["total_ms"] + 20
+    assert off["shuffle_damping"] == 0.0 and on["shuffle_damping"] == 1.2
 
 
 def test_the_option_reaches_unload_and_recovery_and_is_refused_elsewhere(
@@ -50,9 +53,11 @@ def test_the_option_reaches_unload_and_recovery_and_is_refused_elsewhere(
     assert isinstance(unload, TorqueUnloadMpc) and isinstance(recovery, TorqueRecoveryMpc)
     for phase in (unload, recovery):
         assert phase.damper.cal.enabled and phase.damper.cal.damping_ratio == 0.3
-    off = TcuLaunch("imsr").node(database.load()).core
+    off = TcuLaunch("imsr", shuffle_damping=0.0).node(database.load()).core
     assert isinstance(off, TcuCore)
     assert not off.strategy.controller(Phase.TORQUE_RECOVERY).damper.cal.enabled  # type: ignore[attr-defined]
+    assert TcuLaunch("imsr").effective_shuffle_damping() == 1.2
+    assert TcuLaunch("pid").effective_shuffle_damping() is None
     with pytest.raises(RunError, match="--shuffle-damping is for the imsr strategy"):
         TcuLaunch("pid", shuffle_damping=0.3)
     with pytest.raises(RunError, match="ratio >= 0"):

@@ -64,7 +64,8 @@ def test_torque_is_limited_off_when_disabled_and_outside_the_gears() -> None:
     limited = ShuffleDamper(PARAMS, dataclasses.replace(ON, max_torque_nm=20.0))
     fast = TcuInputs(output_shaft_speed_rpm=700.0, vehicle_speed_kmh=_wheel_speed_kmh(600.0))
     assert limited.torque_nm(fast, 2) == -20.0
-    assert ShuffleDamper(PARAMS, ShuffleDampingCalibration()).torque_nm(fast, 2) == 0.0
+    off = dataclasses.replace(ON, enabled=False)
+    assert ShuffleDamper(PARAMS, off).torque_nm(fast, 2) == 0.0
     assert ShuffleDamper(PARAMS, ON).torque_nm(fast, 0) == 0.0  # neutral: no shuffle
 
 
@@ -75,6 +76,7 @@ def test_a_calibration_out_of_range_is_refused(bad: dict[str, float]) -> None:
         ShuffleDamper(PARAMS, dataclasses.replace(ON, **bad))
 
 
-def test_the_shipped_default_is_off() -> None:
-    # experimental (docs/imsr.md, "Shuffle damping"): it lengthens the shifts
-    assert not ShuffleDampingCalibration().enabled
+def test_the_shipped_default_is_on_at_the_sweeps_ratio() -> None:
+    # docs/imsr.md, "Shuffle damping": the best of scripts/shuffle_damping_sweep.py
+    default = ShuffleDampingCalibration()
+    assert default.enabled and default.damping_ratio == 1.2
