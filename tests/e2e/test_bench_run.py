@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from bench.scenario_file import namespace
+from tests.support.signals import sigint_reaches_children
 
 BENCH = [sys.executable, "-m", "bench.cli"]
 
@@ -183,24 +184,25 @@ def test_sigint_leaves_a_readable_log_and_partial_metrics(
     udp_endpoint: tuple[str, int], tmp_path: Path
 ) -> None:
     del udp_endpoint
-    bench = subprocess.Popen(
-        [
-            *BENCH,
-            "run",
-            "--scenario",
-            "bench-accel",
-            "--strategy",
-            "pid",
-            "--lockstep-timeout",
-            "20",
-            "--out",
-            str(tmp_path),
-            "--no-plots",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    with sigint_reaches_children():  # stopped by SIGINT below
+        bench = subprocess.Popen(
+            [
+                *BENCH,
+                "run",
+                "--scenario",
+                "bench-accel",
+                "--strategy",
+                "pid",
+                "--lockstep-timeout",
+                "20",
+                "--out",
+                str(tmp_path),
+                "--no-plots",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
     try:
         log = tmp_path / "logs" / "bench-accel-pid.blf"
         deadline = time.monotonic() + 60

@@ -20,6 +20,7 @@ import can
 import pytest
 
 from dbc.database import DBC_PATH
+from tests.support.signals import sigint_reaches_children
 
 pytestmark = [pytest.mark.udp, pytest.mark.slow]
 
@@ -80,25 +81,26 @@ def test_outside_listener_log_decodes_with_cantools(
         "4242",
     ]
     listener_log = tmp_path / "listener.log"
-    listener = subprocess.Popen(
-        [
-            PY,
-            "-m",
-            "can.logger",
-            "-i",
-            "udp_multicast",
-            "-c",
-            group,
-            "--bus-kwargs",
-            f"port={port}",
-            "fd=False",
-            "-f",
-            str(listener_log),
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    with sigint_reaches_children():  # stopped by SIGINT below
+        listener = subprocess.Popen(
+            [
+                PY,
+                "-m",
+                "can.logger",
+                "-i",
+                "udp_multicast",
+                "-c",
+                group,
+                "--bus-kwargs",
+                f"port={port}",
+                "fd=False",
+                "-f",
+                str(listener_log),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
     nodes = [
         subprocess.Popen(
             [PY, "-m", "tcu.cli", "--strategy", "pid", *bus],
