@@ -299,6 +299,16 @@ class _MpcPhase(PhaseController):
         decay = np.exp(-j * self.mpc.sample_ms * 1e-3 / self.cal.slip_time_constant_s)
         return target + (slip - target) * decay
 
+    def _damped_em(self, tcu: TcuInputs, gear: int, em: float, em_min: float,
+                   em_max: float) -> tuple[float, float]:
+        """The MPC's EM torque with the shuffle damper's on top, both within the EM's
+        limits, and the damper's share of it (kept for the next sample's
+        measurement), Nm."""
+        em = clamp(em, em_min, em_max)
+        damped = clamp(em + self.damper.torque_nm(tcu, gear), em_min, em_max)
+        self._damping_nm = damped - em
+        return damped, self._damping_nm
+
     def _sample_due(self, inputs: PhaseInputs) -> bool:
         if inputs.now_ms >= self._next_ms:
             self._next_ms = inputs.now_ms + self.mpc.sample_ms
@@ -466,10 +476,8 @@ class TorqueUnloadMpc(_MpcPhase):
         capacity = (self._capacity(inputs, engine, left_e, rate)
                     if self._engine_connected and not self._opened else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
-        em = clamp(float(u[2]), em_min, em_max)
-        em_damped = clamp(em + self.damper.torque_nm(tcu, inputs.context.source_gear),
-                          em_min, em_max)
-        self._damping_nm = damping = em_damped - em
+        em_damped, damping = self._damped_em(tcu, inputs.context.source_gear, float(u[2]),
+                                             em_min, em_max)
         self._held = ActuatorCommands(
             engine_torque_request_nm=engine,
             em_torque_request_nm=em_damped,
@@ -713,10 +721,8 @@ class TorqueRecoveryMpc(_MpcPhase):
         self._u_model = np.array([engine, capacity, float(u[2])])
         connected = t.engine_connected
         speed = self._speed_rpm if self.stage in ("match", "close") else 0.0
-        em = clamp(float(u[2]), em_min, em_max)
-        em_damped = clamp(em + self.damper.torque_nm(tcu, inputs.context.target_gear),
-                          em_min, em_max)
-        self._damping_nm = damping = em_damped - em
+        em_damped, damping = self._damped_em(tcu, inputs.context.target_gear, float(u[2]),
+                                             em_min, em_max)
         self._held = ActuatorCommands(
             engine_override_mode=(EngineOverrideMode.SPEED_CONTROL if speed > 0.0
                                   else EngineOverrideMode.TORQUE_CONTROL),
