@@ -90,6 +90,15 @@ def _run_specs(args: argparse.Namespace, out: Path) -> list[RunSpec]:
     """
     overrides = scenarios.parse_sets(args.set)  # typed, against the keys' ranges
     scheduled = parse_scheduled_points(args.gear_scheduled)
+    if "imsr" not in _strategies(args.strategy):
+        # the imsr-only options would be dropped without a word on these runs
+        given = [flag for flag, value in (("--predictor", args.predictor),
+                                          ("--gear-scheduled", args.gear_scheduled),
+                                          ("--shuffle-damping", args.shuffle_damping))
+                 if value is not None]
+        if given:
+            raise ValueError(f"{', '.join(given)} is for the imsr strategy, "
+                             f"and no --strategy imsr (or all) is chosen")
     chosen = _scenarios(args.scenarios or [("name", "bench")])
     transport = Transport(args.transport)
     channel, port = choose_endpoint(transport, args.channel, args.port, args.attach)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from bench import cli, identify
@@ -45,3 +47,19 @@ def test_options_of_identify_and_tune_go_to_their_own_parsers(
     assert cli.main(["identify", "--out", "x.npz", "--check"]) == 0
     assert cli.main(["tune", "eso", "--check"]) == 0
     assert seen == [["--out", "x.npz", "--check"], ["eso", "--check"]]
+
+
+@pytest.mark.parametrize(
+    "option", [["--shuffle-damping", "1"], ["--gear-scheduled"], ["--predictor", "p.npz"]]
+)
+def test_an_imsr_option_without_an_imsr_run_is_refused_before_anything_is_written(
+    option: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "out"
+    code = cli.main(["run", "--scenario", "sim1", "--strategy", "pid", "--strategy", "none",
+                     "--transport", "inproc", "--no-plots", "--out", str(out), *option])
+    assert code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"bench run: {option[0]} is for the imsr strategy, "
+                   "and no --strategy imsr (or all) is chosen"]
+    assert not out.exists()
