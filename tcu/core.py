@@ -335,6 +335,8 @@ class TcuCore:
             torque_target_nm=split.total_nm,
             engine_needed=split.engine_connected,
             second_controller=inputs.second_controller,
+            planned_phase_ms=(self.strategy.controller(self.phase).planned_duration_ms()
+                              if self.phase in SHIFT_PHASES else None),
         )
 
     def _start_shift(

@@ -312,6 +312,15 @@ class SequencerParams:
     sync_timeout_ms: int = 500
     engage_timeout_ms: int = 200
     recovery_timeout_ms: int = 1500
+    #: A phase whose controller plans its duration (imsr's unload: the jerk bound's
+    #: envelope, half a second for a 9 t truck at 1470 Nm in 1st) times out this long
+    #: after the plan's end, ms, if that is later than the fixed time-out: the release
+    #: after the envelope (40 ms, then the drag at the jerk rate) and the same reserve
+    #: the fixed 400 ms leaves over a 25 t unload's envelope of 150-200 ms.
+    planned_timeout_margin_ms: int = 200
+    #: ... but never later than this, ms (a plan from a wrong mass estimate must not
+    #: leave a stuck clutch undetected for long).
+    planned_timeout_max_ms: int = 1000
     #: Safe state: at least this long in it, all feedback valid for this long, before
     #: the TCU leaves it, ms (20 cycles of the 5 ms messages, 10 of EEC1: a short
     #: outage does not toggle the state, an aborted shift is not retried at once).

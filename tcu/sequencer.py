@@ -98,6 +98,10 @@ class SequencerInputs:
     #: Another sender of the TCU's own messages (TSC1, MG1_CMD, ..., TCU_STAT) under its
     #: source address was heard within the node's fault hold time: a second controller.
     second_controller: bool = False
+    #: The phase controller's planned duration of this phase, ms
+    #: (:meth:`~tcu.strategies.base.PhaseController.planned_duration_ms`; ``None``:
+    #: no plan, the phase's fixed time-out alone).
+    planned_phase_ms: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -176,6 +180,22 @@ def _timeouts(params: SequencerParams) -> dict[Phase, int]:
         Phase.ENGAGE: params.engage_timeout_ms,
         Phase.TORQUE_RECOVERY: params.recovery_timeout_ms,
     }
+
+
+def phase_timeout_ms(phase: Phase, planned_ms: float | None, params: SequencerParams) -> float:
+    """The time-out of a shift phase: its fixed one, or the controller's plan plus the
+    margin when that is longer, never beyond the planned time-outs' ceiling (a plan
+    cannot switch the fault detection off).
+
+    :param phase: one of the five shift phases.
+    :param planned_ms: the controller's planned duration, ms (``None``: no plan).
+    :param params: the time-outs, margin and ceiling.
+    """
+    fixed = _timeouts(params)[phase]
+    if planned_ms is None:
+        return fixed
+    ceiling = max(fixed, params.planned_timeout_max_ms)
+    return min(max(fixed, planned_ms + params.planned_timeout_margin_ms), ceiling)
 
 
 def unload_done(inputs: SequencerInputs, params: SequencerParams) -> bool:
@@ -298,7 +318,7 @@ def next_phase(phase: Phase, inputs: SequencerInputs, params: SequencerParams) -
     elif phase is Phase.TORQUE_RECOVERY and recovered(inputs, params):
         return Transition(Phase.IDLE)
 
-    if inputs.time_in_phase_ms >= _timeouts(params)[phase]:
+    if inputs.time_in_phase_ms >= phase_timeout_ms(phase, inputs.planned_phase_ms, params):
         if phase is Phase.TORQUE_RECOVERY:
             return Transition(Phase.IDLE, FailReason.PHASE_TIMEOUT)
         if phase is Phase.ENGAGE:

@@ -385,6 +385,11 @@ class TorqueUnloadMpc(_MpcPhase):
             within = self._envelope_ms * max(0.0, 1.0 - em_max / max(total, 1.0))
             self._engine_envelope_ms = clamp(within, m.engine_unload_min_ms, self._envelope_ms)
 
+    def planned_duration_ms(self) -> float:
+        """The input torque's envelope, ms (from :meth:`reset`): the jerk bound's
+        unload, which the sequencer's time-out must not cut short."""
+        return self._envelope_ms
+
     def _capacity(self, inputs: PhaseInputs, engine_request: float, left: float,
                   rate: float) -> float:
         """The clutch follows the engine torque down and opens once it is gone: static

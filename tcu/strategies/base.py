@@ -48,6 +48,16 @@ class PhaseController(ABC):
         :param inputs: inputs of this tick.
         """
 
+    def planned_duration_ms(self) -> float | None:
+        """How long this run of the phase is planned to take from its first tick, ms,
+        ``None`` for no plan (the default). A controller whose plan follows the vehicle
+        (imsr's unload: the jerk bound's envelope, longer the lighter the truck) says it
+        here, and the sequencer's time-out of the phase is then at least the plan plus
+        :attr:`~tcu.params.SequencerParams.planned_timeout_margin_ms`: a planned slow
+        unload is not a fault. Valid after :meth:`reset`.
+        """
+        return None
+
 
 @dataclass(frozen=True)
 class Strategy:

@@ -14,6 +14,7 @@ from tcu.sequencer import (
     Transition,
     mark_of,
     next_phase,
+    phase_timeout_ms,
 )
 
 P = SequencerParams()
@@ -72,6 +73,23 @@ CASES: list[tuple[str, Phase, dict[str, object], Transition]] = [
      Transition(Phase.SAFE_STATE, F.PHASE_TIMEOUT)),
     ("unload done on the time-out tick wins", Phase.TORQUE_UNLOAD,
      {**UNLOADED, "time_in_phase_ms": P.unload_timeout_ms}, Transition(Phase.PICKUP)),
+    # a planned unload longer than the fixed time-out (imsr's jerk envelope of a light
+    # truck): the time-out is the plan plus the margin, capped by the ceiling
+    ("unload planned long: no time-out at the fixed one", Phase.TORQUE_UNLOAD,
+     {"time_in_phase_ms": P.unload_timeout_ms, "planned_phase_ms": 500.0},
+     Transition(Phase.TORQUE_UNLOAD)),
+    ("unload planned long: time-out after plan and margin", Phase.TORQUE_UNLOAD,
+     {"time_in_phase_ms": 500 + P.planned_timeout_margin_ms, "planned_phase_ms": 500.0},
+     Transition(Phase.SAFE_STATE, F.PHASE_TIMEOUT)),
+    ("unload planned long: one tick before plan and margin", Phase.TORQUE_UNLOAD,
+     {"time_in_phase_ms": 499 + P.planned_timeout_margin_ms, "planned_phase_ms": 500.0},
+     Transition(Phase.TORQUE_UNLOAD)),
+    ("unload planned short: the fixed time-out holds", Phase.TORQUE_UNLOAD,
+     {"time_in_phase_ms": P.unload_timeout_ms, "planned_phase_ms": 50.0},
+     Transition(Phase.SAFE_STATE, F.PHASE_TIMEOUT)),
+    ("unload planned past the ceiling: time-out at the ceiling", Phase.TORQUE_UNLOAD,
+     {"time_in_phase_ms": P.planned_timeout_max_ms, "planned_phase_ms": 1e6},
+     Transition(Phase.SAFE_STATE, F.PHASE_TIMEOUT)),
     # PICKUP
     ("pickup, still in gear", Phase.PICKUP, UNLOADED, Transition(Phase.PICKUP)),
     ("pickup, out of gear but outside the gate", Phase.PICKUP,
@@ -256,3 +274,16 @@ def test_phase_and_reason_values_are_the_dbc_value_tables() -> None:
     names = {int(k): str(v).lower() for k, v in reasons.items()}
     for reason in FailReason:
         assert names[reason.value] == reason.name.replace("_", "").lower()
+
+
+def test_the_planned_time_out_never_falls_below_the_fixed_one() -> None:
+    for phase in (Phase.TORQUE_UNLOAD, Phase.PICKUP, Phase.SPEED_SYNC, Phase.ENGAGE,
+                  Phase.TORQUE_RECOVERY):
+        fixed = phase_timeout_ms(phase, None, P)
+        for planned in (0.0, 100.0, 700.0, 5000.0):
+            timeout = phase_timeout_ms(phase, planned, P)
+            assert fixed <= timeout <= max(fixed, P.planned_timeout_max_ms)
+            assert timeout == min(max(fixed, planned + P.planned_timeout_margin_ms),
+                                  max(fixed, P.planned_timeout_max_ms))
+    # recovery's fixed 1500 ms is above the ceiling: a plan does not shorten it
+    assert phase_timeout_ms(Phase.TORQUE_RECOVERY, 5000.0, P) == P.recovery_timeout_ms

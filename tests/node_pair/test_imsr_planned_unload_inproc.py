@@ -1,0 +1,35 @@
+"""A planned slow unload is not a fault: on sim2-heavy at 9 t on +8 deg (1470 Nm in
+4th) imsr's jerk bound plans an unload of about half a second, longer than the
+sequencer's fixed 400 ms time-out, which aborted the shift (the robustness grid's one
+invalid run). The unload controller states its plan and the sequencer's time-out
+follows it (plan + margin), so the shift completes; the fixed time-out still holds for
+a controller without a plan (pid here), whose unload is short anyway."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from bench import cli
+from tcu.params import SequencerParams
+
+
+def _run(out: Path, strategy: str) -> dict[str, object]:
+    assert cli.main(["run", "--scenario", "sim2-heavy", "--strategy", strategy,
+                     "--transport", "inproc", "--no-plots", "--out", str(out),
+                     "--set", "mass_kg=9000", "--set", "grade_deg=8"]) in (0, 3)
+    run: dict[str, object] = json.loads((out / "metrics.json").read_text())["runs"][0]
+    return run
+
+
+def test_a_light_trucks_jerk_bounded_unload_outlasts_the_fixed_time_out(tmp_path: Path) -> None:
+    p = SequencerParams()
+    imsr = _run(tmp_path / "imsr", "imsr")
+    assert imsr["valid"], imsr.get("invalid_reasons")
+    (shift,) = imsr["shifts"]  # type: ignore[misc]
+    assert shift["completed"]
+    # the unload was longer than the fixed time-out and within plan + margin
+    assert p.unload_timeout_ms < shift["t0_t1_ms"] < p.planned_timeout_max_ms
+    pid = _run(tmp_path / "pid", "pid")
+    (pid_shift,) = pid["shifts"]  # type: ignore[misc]
+    assert pid_shift["completed"] and pid_shift["t0_t1_ms"] < p.unload_timeout_ms
