@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 from bench import cli
 from tcu.params import SequencerParams
 
 
-def _run(out: Path, strategy: str) -> dict[str, object]:
+def _run(out: Path, strategy: str) -> dict[str, Any]:
     assert cli.main(["run", "--scenario", "sim2-heavy", "--strategy", strategy,
                      "--transport", "inproc", "--no-plots", "--out", str(out),
                      "--set", "mass_kg=9000", "--set", "grade_deg=8"]) in (0, 3)
-    run: dict[str, object] = json.loads((out / "metrics.json").read_text())["runs"][0]
+    run: dict[str, Any] = json.loads((out / "metrics.json").read_text())["runs"][0]
     return run
 
 
@@ -26,10 +27,10 @@ def test_a_light_trucks_jerk_bounded_unload_outlasts_the_fixed_time_out(tmp_path
     p = SequencerParams()
     imsr = _run(tmp_path / "imsr", "imsr")
     assert imsr["valid"], imsr.get("invalid_reasons")
-    (shift,) = imsr["shifts"]  # type: ignore[misc]
+    (shift,) = imsr["shifts"]
     assert shift["completed"]
     # the unload was longer than the fixed time-out and within plan + margin
     assert p.unload_timeout_ms < shift["t0_t1_ms"] < p.planned_timeout_max_ms
     pid = _run(tmp_path / "pid", "pid")
-    (pid_shift,) = pid["shifts"]  # type: ignore[misc]
+    (pid_shift,) = pid["shifts"]
     assert pid_shift["completed"] and pid_shift["t0_t1_ms"] < p.unload_timeout_ms
