@@ -281,14 +281,29 @@ class _MpcPhase(PhaseController):
         lim = torque_limits(inputs.tcu, self.params)
         return lim.engine_max_nm, lim.em_min_nm, lim.em_max_nm
 
-    def _torque_reference(self, y_torque: float, end: float, rate: float) -> np.ndarray:
+    def _torque_reference(self, y_torque: float, end: float, rate: float,
+                          lagging_side_only: bool = False) -> np.ndarray:
         """Input torque reference over the horizon: towards ``end`` at ``rate``, its
-        start kept within the band of the measurement (no wind-up)."""
+        start kept within the band of the measurement (no wind-up).
+
+        ``lagging_side_only`` (the unload with the engine off line): the start is
+        pulled back only when the measurement lags behind it, never ahead when the
+        measurement leads towards ``end``. Pulled both ways, a measurement that falls
+        faster than the bound drags the reference with it, sample after sample, and
+        the jerk bound no longer binds (bench-accel 1->2: 600 Nm of EM unloaded in 74
+        ms against the 196 ms of the 3.1 kNm/s bound in 1st). With the engine on line
+        the reference keeps both sides: there the engine follows its own envelope, and
+        the one-sided reference cost the robustness grid's 2->3 at 18 t up to 8 m/s^3."""
         c = self.cal
         step = rate * self.mpc.sample_ms * 1e-3
         r = self._ref_torque
         r += clamp(end - r, -step, step)
-        r = clamp(r, y_torque - c.torque_band_nm, y_torque + c.torque_band_nm)
+        if not lagging_side_only:
+            r = clamp(r, y_torque - c.torque_band_nm, y_torque + c.torque_band_nm)
+        elif end < r or (end == r and y_torque > r):
+            r = max(r, y_torque - c.torque_band_nm)  # falling: only a measurement above
+        else:
+            r = min(r, y_torque + c.torque_band_nm)  # rising: only a measurement below
         self._ref_torque = r
         j = np.arange(1, self.mpc.future + 1)
         return np.where(end > r, np.minimum(r + step * j, end), np.maximum(r - step * j, end))
@@ -452,7 +467,10 @@ class TorqueUnloadMpc(_MpcPhase):
         f = self.mpc.future
         rate = torque_rate_nm_s(self.params, self.cal, inputs.context.source_gear,
                                 shift_mass_kg(inputs, self.cal))
-        ref = np.column_stack([np.zeros(f), self._torque_reference(y[1], 0.0, rate)])
+        # the engine off line (EV, or its clutch open): the input torque is the EM's
+        off_line = not (self._engine_connected and not self._opened)
+        ref = np.column_stack([np.zeros(f), self._torque_reference(y[1], 0.0, rate,
+                                                                   lagging_side_only=off_line)])
         band = self.cal.torque_band_nm
         y_min = np.column_stack([np.full(f, -_INF), ref[:, 1] - band])
         y_max = np.column_stack([np.full(f, _INF), ref[:, 1] + band])
@@ -461,7 +479,7 @@ class TorqueUnloadMpc(_MpcPhase):
         # TorqueMpcCalibration.increment_weights); the EM is the MPC's within its own
         left_e = max(0.0, 1.0 - (inputs.now_ms - self._start_ms) / self._engine_envelope_ms)
         engine_env = clamp(self._start_u[0] * left_e, 0.0, engine_max)
-        engine_env = engine_env if self._engine_connected and not self._opened else 0.0
+        engine_env = 0.0 if off_line else engine_env
         em_env = self._start_u[2] * left
         if self._engine_envelope_ms < self._envelope_ms:
             # the EM carries what the engine has left early, within the whole envelope
@@ -469,7 +487,15 @@ class TorqueUnloadMpc(_MpcPhase):
         u_prev = self._u_model.copy()
         u_prev[0] = engine_env
         cap_prev = u_prev[1]
-        u_min = np.array([engine_env, cap_prev, max(em_min, min(0.0, em_env))])
+        em_floor = min(0.0, em_env)
+        if em_env > 0.0 and off_line:
+            # the input torque is the EM's, so the EM follows its envelope within the
+            # band from below too. The input torque's band alone does not hold it
+            # there: its prediction is the reference gear's (5th), and in 1st the MPC
+            # took the EM down 2.7 times faster than the bound (bench-accel 1->2:
+            # -12.9 m/s^3 as the sleeve left)
+            em_floor = em_env - self.cal.torque_band_nm
+        u_min = np.array([engine_env, cap_prev, max(em_min, em_floor)])
         u_max = np.array([engine_env, cap_prev, min(em_max, max(0.0, em_env))])
         u_prev[2] = clamp(u_prev[2], u_min[2], u_max[2])
         du = np.array([_INF, 0.0, self.cal.du_max_nm[2]])
