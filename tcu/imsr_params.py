@@ -296,6 +296,16 @@ class EngineMatchCalibration:
     #: 2->3), J_e 1.52 kg m^2 times that is 500 Nm; with less the clutch breaks away
     #: and the release slips it by 200 rpm under hundreds of Nm (some 700 J).
     unload_reserve_nm: float = 500.0
+    #: ... in 2nd; in the other gears ``(i_g / i_2)`` to this power times it, at most
+    #: the 2nd gear's. The release's engine inertia torque falls with the ratio:
+    #: J_e |alpha_in| at the clutch, measured in bench-accel's unloads (20 ms slopes of
+    #: the input shaft speed, clutch locked), is 300, 194, 224, 154, 126 and 131 Nm in
+    #: 2nd to 7th, about as ``sqrt(i_g)`` (a fit's exponent 0.49); 0.5 keeps 2nd's
+    #: margin (500 over 300) in every gear within 1.6-2.2, where a fixed 500 Nm held
+    #: up to 2.4 times the drive torque's clutch capacity in 6th to 8th for nothing,
+    #: and its hydraulic release (some 90 ms from 600 Nm to the 25 Nm open threshold)
+    #: lengthened every unload (docs/imsr.md, "The unload's clutch reserve").
+    unload_reserve_ratio_exponent: float = 0.5
     unload_open_torque_nm: float = 40.0
     #: Unload, overrun (the engine's torque below -``unload_open_torque_nm``): a dragged
     #: engine (its friction and the match's governor, -100 to -250 Nm) never comes

@@ -53,7 +53,7 @@ from tcu.imsr.engine_match import EngineSpeedMatch
 from tcu.imsr.mpc import DataDrivenMpc, MpcLimits
 from tcu.imsr.shuffle_damper import ShuffleDamper
 from tcu.imsr.spc import SubspacePredictor
-from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
+from tcu.imsr_params import EngineMatchCalibration, ImsrParams, TorqueMpcCalibration
 from tcu.mass_grade import jerk_bound_mass_kg
 from tcu.params import RAD_S_PER_RPM, TcuParams
 from tcu.predictor import PredictorSet
@@ -100,6 +100,22 @@ def torque_rate_nm_s(
     ratio = g.ratio(gear) if 1 <= gear <= g.top_gear else g.ratios[-1]
     mass = cal.nominal_mass_kg if mass_kg is None else mass_kg
     return cal.jerk_limit_m_s3 * g.wheel_radius_m * mass / (ratio * g.final_drive_ratio)
+
+
+def unload_reserve_nm(params: TcuParams, cal: EngineMatchCalibration, gear: int) -> float:
+    """The unload's clutch reserve over the engine torque in a gear, Nm:
+    ``unload_reserve_nm (i_g / i_2) ** unload_reserve_ratio_exponent``, at most the 2nd
+    gear's (:class:`~tcu.imsr_params.EngineMatchCalibration`).
+
+    :param params: TCU parameters (ratios).
+    :param cal: the calibration with the 2nd gear's reserve and the exponent.
+    :param gear: the gear the driveline is in (1..8; others: the 2nd gear's reserve).
+    """
+    g = params.plant.gearbox
+    if not 1 <= gear <= g.top_gear:
+        return cal.unload_reserve_nm
+    scale = (g.ratio(gear) / g.ratio(2)) ** cal.unload_reserve_ratio_exponent
+    return cal.unload_reserve_nm * min(1.0, scale)
 
 
 def shift_mass_kg(inputs: PhaseInputs, cal: TorqueMpcCalibration) -> float:
@@ -362,6 +378,8 @@ class TorqueUnloadMpc(_MpcPhase):
         #: release in overrun starts from, Nm (:meth:`_capacity`)
         self._envelope_end_ms: int | None = None
         self._release_nm = 0.0
+        #: the clutch's static reserve over the engine torque in this unload's gear, Nm
+        self._reserve_nm = 0.0
 
     def reset(self, inputs: PhaseInputs) -> None:
         self._start(inputs)
@@ -378,6 +396,8 @@ class TorqueUnloadMpc(_MpcPhase):
         self._requests.clear()
         self._envelope_end_ms = None
         self._release_nm = 0.0
+        self._reserve_nm = unload_reserve_nm(self.params, self.match.cal,
+                                             inputs.context.source_gear)
         self._start_ms = inputs.now_ms
         self._opened = not self._engine_connected
         self.match.reset()
@@ -443,7 +463,7 @@ class TorqueUnloadMpc(_MpcPhase):
                 held = cal.clutch_margin * abs(inputs.tcu.engine_torque_nm)
                 self._release_nm = max(min(self._release_nm, held) - step, 0.0)
                 return self._release_nm if self._release_nm >= 1.0 else 0.0
-            reserve = m.unload_reserve_nm
+            reserve = self._reserve_nm
         else:
             reserve = self.params.supervisor.clutch_reserve_nm * left
         capacity = min((cal.clutch_margin * torque + reserve) / c.static_to_kinetic,

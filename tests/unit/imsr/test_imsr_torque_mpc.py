@@ -11,8 +11,9 @@ from tcu.imsr.torque_mpc import (
     TorqueUnloadMpc,
     measured_outputs,
     torque_rate_nm_s,
+    unload_reserve_nm,
 )
-from tcu.imsr_params import ImsrParams, TorqueMpcCalibration
+from tcu.imsr_params import EngineMatchCalibration, ImsrParams, TorqueMpcCalibration
 from tcu.params import TcuParams
 from tcu.ramps import TorqueUnloadRamps
 from tcu.signals import ActuatorCommands, PhaseInputs, ShiftContext, TcuInputs, TorqueSplit
@@ -24,6 +25,22 @@ def test_jerk_bound_as_input_torque_rate() -> None:
     # j r_w m / (i_g i_fd): 5 m/s^3 in 4th at 25 t
     assert torque_rate_nm_s(p, c, 4) == pytest.approx(8200.0, rel=0.01)
     assert torque_rate_nm_s(p, c, 5) > torque_rate_nm_s(p, c, 4)
+
+
+@pytest.mark.parametrize(
+    ("gear", "expected_nm"),
+    [(1, 500.0), (2, 500.0), (4, 500.0 * (2.7957 / 5.3976) ** 0.5),
+     (8, 500.0 * (0.75 / 5.3976) ** 0.5), (0, 500.0), (9, 500.0)],
+)
+def test_the_unloads_clutch_reserve_falls_as_the_root_of_the_ratio(
+    gear: int, expected_nm: float
+) -> None:
+    # 2nd gear's 500 Nm, sqrt(i_g / i_2) below it, never more than 2nd's (1st, and a
+    # gear out of range, keep it)
+    assert unload_reserve_nm(TcuParams(), EngineMatchCalibration(), gear) == pytest.approx(
+        expected_nm, rel=1e-4)
+    fixed = EngineMatchCalibration(unload_reserve_ratio_exponent=0.0)
+    assert unload_reserve_nm(TcuParams(), fixed, gear) == 500.0
 
 
 def test_measured_outputs() -> None:
