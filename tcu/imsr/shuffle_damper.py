@@ -11,6 +11,15 @@ so the gain for an added ratio ``zeta`` is ``c = 2 zeta sqrt(k J)`` (Nm s/rad at
 output), applied by the EM as ``c / i_g`` of it at the input. In steady driving the
 twist rate is zero, so the term only answers the swing.
 
+While the input torque ramps (the jerk bound's unload and recovery), the driveshaft
+winds up or down with it: its twist ``T_in i_g / k`` changes at the quasi-static rate
+``i_g dT_in/dt / k``, which is no swing. That part is taken out of the twist rate
+(``input_torque_rate_nm_s``, the controller's planned ramp): without it the damper
+answered every ramp with ``c dT_in/dt / k`` (some 700 Nm in 5th on a 25 t ramp),
+held its limit against the ramp for its whole length and let go of it in a step when
+the ramp ended, which was the largest jerk of several shifts (bench-accel 2->3 and
+3->4 recovery, 10.3 m/s^3 at the ramp's end).
+
 No I/O: :meth:`ShuffleDamper.torque_nm` takes decoded feedback and returns Nm.
 """
 
@@ -63,15 +72,22 @@ class ShuffleDamper:
         wheels_rad_s = tcu.vehicle_speed_kmh * _M_S_PER_KMH / g.wheel_radius_m
         return tcu.output_shaft_speed_rpm * RAD_S_PER_RPM - wheels_rad_s * g.final_drive_ratio
 
-    def torque_nm(self, tcu: TcuInputs, gear: int) -> float:
+    def torque_nm(self, tcu: TcuInputs, gear: int, input_torque_rate_nm_s: float = 0.0) -> float:
         """The EM's damping torque, Nm (0 when disabled), within +-``max_torque_nm``.
 
         :param tcu: decoded feedback (EMT_SENS2 output speed, LMC_STAT vehicle speed).
         :param gear: the gear the driveline is in.
+        :param input_torque_rate_nm_s: the planned rate of the torque at the gearbox
+            input, Nm/s: its quasi-static twist rate ``i_g rate / k`` is no swing.
         """
-        if not self.cal.enabled or not 1 <= gear <= self.params.plant.gearbox.top_gear:
+        g = self.params.plant.gearbox
+        if not self.cal.enabled or not 1 <= gear <= g.top_gear:
             return 0.0
         coupled = tcu.clutch_state is ClutchState.LOCKED
-        at_output = -self.gain_nm_s_per_rad(gear, coupled) * self.twist_rate_rad_s(tcu)
+        ratio = g.ratio(gear)
+        quasi_static = (ratio * input_torque_rate_nm_s
+                        / self.params.plant.vehicle.driveshaft_stiffness_nm_per_rad)
+        swing = self.twist_rate_rad_s(tcu) - quasi_static
+        at_output = -self.gain_nm_s_per_rad(gear, coupled) * swing
         limit = self.cal.max_torque_nm
-        return clamp(at_output / self.params.plant.gearbox.ratio(gear), -limit, limit)
+        return clamp(at_output / ratio, -limit, limit)

@@ -280,6 +280,8 @@ class _MpcPhase(PhaseController):
         self._held = ActuatorCommands()
         self._u_model = np.zeros(3)
         self._ref_torque = 0.0
+        #: the input torque reference's planned rate on this sample, Nm/s
+        self._ref_rate_nm_s = 0.0
         #: MPC samples run in this phase and those that took the ramp's command
         #: (unsolved QP), since the controller was built.
         self.samples = 0
@@ -313,6 +315,8 @@ class _MpcPhase(PhaseController):
         c = self.cal
         step = rate * self.mpc.sample_ms * 1e-3
         r = self._ref_torque
+        # the planned ramp's rate, Nm/s (the shuffle damper leaves its wind-up alone)
+        self._ref_rate_nm_s = clamp(end - r, -step, step) / (self.mpc.sample_ms * 1e-3)
         r += clamp(end - r, -step, step)
         if not lagging_side_only:
             r = clamp(r, y_torque - c.torque_band_nm, y_torque + c.torque_band_nm)
@@ -336,7 +340,8 @@ class _MpcPhase(PhaseController):
         limits, and the damper's share of it (kept for the next sample's
         measurement), Nm."""
         em = clamp(em, em_min, em_max)
-        damped = clamp(em + self.damper.torque_nm(tcu, gear), em_min, em_max)
+        damped = clamp(em + self.damper.torque_nm(tcu, gear, self._ref_rate_nm_s),
+                       em_min, em_max)
         self._damping_nm = damped - em
         return damped, self._damping_nm
 
@@ -352,6 +357,7 @@ class _MpcPhase(PhaseController):
         self._next_ms = inputs.now_ms
         self._held = inputs.previous
         self._ref_torque = input_torque_estimate_nm(inputs.tcu)
+        self._ref_rate_nm_s = 0.0
         self._damping_nm = 0.0
 
 

@@ -60,6 +60,27 @@ def test_torque_opposes_the_twist_rate_and_is_zero_without_one() -> None:
     assert damper.torque_nm(behind, 4) == pytest.approx(-expected)
 
 
+def test_a_ramps_quasi_static_wind_up_is_no_swing() -> None:
+    # the input torque rising at 8 kNm/s in 4th winds the driveshaft up at
+    # i_g * 8000 / k rad/s: a twist rate of exactly that gives no damping torque,
+    # and the same twist rate without the ramp is answered in full
+    damper = ShuffleDamper(PARAMS, ON)
+    ratio, k = PARAMS.plant.gearbox.ratio(4), PARAMS.plant.vehicle.driveshaft_stiffness_nm_per_rad
+    rate = 8000.0
+    wind_up = ratio * rate / k  # rad/s at the output
+    out_rpm = 600.0 + wind_up / RAD_S_PER_RPM
+    winding = TcuInputs(output_shaft_speed_rpm=out_rpm,
+                        vehicle_speed_kmh=_wheel_speed_kmh(600.0), clutch_state=ClutchState.LOCKED)
+    assert damper.twist_rate_rad_s(winding) == pytest.approx(wind_up)
+    assert damper.torque_nm(winding, 4, rate) == pytest.approx(0.0, abs=1e-6)
+    full = -damper.gain_nm_s_per_rad(4, True) * wind_up / ratio
+    assert damper.torque_nm(winding, 4) == pytest.approx(full)
+    # a swing on top of the ramp is answered as without one
+    swinging = dataclasses.replace(winding, output_shaft_speed_rpm=out_rpm + 10.0)
+    assert damper.torque_nm(swinging, 4, rate) == pytest.approx(
+        -damper.gain_nm_s_per_rad(4, True) * 10.0 * RAD_S_PER_RPM / ratio)
+
+
 def test_torque_is_limited_off_when_disabled_and_outside_the_gears() -> None:
     limited = ShuffleDamper(PARAMS, dataclasses.replace(ON, max_torque_nm=20.0))
     fast = TcuInputs(output_shaft_speed_rpm=700.0, vehicle_speed_kmh=_wheel_speed_kmh(600.0))
