@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import collections
 import time
+from collections.abc import Iterator
+from typing import ClassVar
 
 import can
 import pytest
@@ -123,10 +125,15 @@ class ScriptedBus(can.BusABC):
     """Hands out the frames queued in ``inbox`` (``None`` when empty, after a short
     wait) and keeps what the driver sends."""
 
+    #: every bus made in the running test, shut down after it (python-can warns at
+    #: exit about a bus that never was)
+    made: ClassVar[list[ScriptedBus]] = []
+
     def __init__(self, frames: list[can.Message]) -> None:
         self.inbox = collections.deque(frames)
         self.sent: list[can.Message] = []
         super().__init__(channel="scripted")
+        ScriptedBus.made.append(self)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self.inbox:
@@ -136,6 +143,13 @@ class ScriptedBus(can.BusABC):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         self.sent.append(msg)
+
+
+@pytest.fixture(autouse=True)
+def _shut_scripted_buses() -> Iterator[None]:
+    yield
+    while ScriptedBus.made:
+        ScriptedBus.made.pop().shutdown()
 
 
 class Listener(CanNode):
