@@ -313,7 +313,7 @@ class SequencerParams:
     engage_timeout_ms: int = 200
     recovery_timeout_ms: int = 1500
     #: A phase whose controller plans its duration (imsr's unload: the jerk bound's
-    #: envelope, half a second for a 9 t truck at 1470 Nm in 1st) times out this long
+    #: envelope, half a second for a 9 t truck at 1470 Nm in 4th) times out this long
     #: after the plan's end, ms, if that is later than the fixed time-out: the release
     #: after the envelope (40 ms, then the drag at the jerk rate) and the same reserve
     #: the fixed 400 ms leaves over a 25 t unload's envelope of 150-200 ms.
