@@ -531,7 +531,7 @@ class TorqueUnloadMpc(_MpcPhase):
             return self._fallback(fallback)
         engine = float(u[0])
         capacity = (self._capacity(inputs, engine, left_e, rate)
-                    if self._engine_connected and not self._opened else 0.0)
+                    if not off_line else 0.0)
         self._u_model = np.array([engine, capacity, float(u[2])])
         em_damped, damping = self._damped_em(tcu, inputs.context.source_gear, float(u[2]),
                                              em_min, em_max)

@@ -28,6 +28,13 @@ PY = sys.executable
 J1939_PGN_MASK = "0x03FFFF00"  # match by PGN, whatever the sender's address
 
 
+def _can_tool(module: str, group: str, port: int, *args: str) -> list[str]:
+    """The command line of one of python-can's tools (``can.logger``, ``can.player``)
+    on the test's udp_multicast bus, classic CAN frames."""
+    return [PY, "-m", module, "-i", "udp_multicast", "-c", group,
+            "--bus-kwargs", f"port={port}", "fd=False", *args]
+
+
 def _decode(log: Path) -> list[str]:
     with log.open() as stdin:
         out = subprocess.run(  # noqa: PLW1510 - the return code is asserted
@@ -83,20 +90,7 @@ def test_outside_listener_log_decodes_with_cantools(
     listener_log = tmp_path / "listener.log"
     with sigint_reaches_children():  # stopped by SIGINT below
         listener = subprocess.Popen(
-            [
-                PY,
-                "-m",
-                "can.logger",
-                "-i",
-                "udp_multicast",
-                "-c",
-                group,
-                "--bus-kwargs",
-                f"port={port}",
-                "fd=False",
-                "-f",
-                str(listener_log),
-            ],
+            _can_tool("can.logger", group, port, "-f", str(listener_log)),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
@@ -210,20 +204,7 @@ def test_can_player_replays_an_exported_log(udp_endpoint: tuple[str, int], tmp_p
     bus = open_bus(resolve("udp_multicast", group, {"port": port}))
     try:
         player = subprocess.Popen(
-            [
-                PY,
-                "-m",
-                "can.player",
-                "-i",
-                "udp_multicast",
-                "-c",
-                group,
-                "--bus-kwargs",
-                f"port={port}",
-                "fd=False",
-                "--ignore-timestamps",
-                str(candump),
-            ],
+            _can_tool("can.player", group, port, "--ignore-timestamps", str(candump)),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
             text=True,
