@@ -280,6 +280,22 @@ class EngineMatchCalibration:
     #: fired engine runs up under its governor at full torque, and closing on a run-up
     #: still 100 rpm short locks with a jerk (sim1: 11.9 m/s^3 with 100 ms, 8.7 with 150).
     close_after_crank_ms: int = 150
+    #: ... but past that wait the clutch closes only once the slip is within this, rpm
+    #: at the nominal mass and in proportion to the shift's mass (the estimate once
+    #: converged: ``torque_mpc.shift_mass_kg``), or at ``close_wait_max_ms`` in any
+    #: case. Closing on a slip ``dw`` brings the engine's inertia onto the input in
+    #: the closing's few tens of ms: an impulse ``J_e dw`` that the vehicle feels as
+    #: a jerk ``~ J_e dw / m``, so the same jerk allows a slip in proportion to the
+    #: mass. At 25 t bench-accel's upshifts close at 86-131 rpm after the 100 ms
+    #: (|jerk| 5.4-8.8 m/s^3); sim2-heavy's 4->5 at 9 t closed at 216 rpm (-12.9
+    #: m/s^3, its engine 580 rpm above the target at t0 and falling on its drag at
+    #: 1300 rpm/s); waiting to 50 rpm there: -6.3 m/s^3, 70 ms shorter (the matched
+    #: lock needs no slip stage) and 18 J instead of 151 (docs/imsr.md, "Closing on a
+    #: light truck").
+    late_close_slip_rpm: float = 140.0
+    #: The longest wait of the match stage for that slip, ms (then it closes as
+    #: without matching; the recovery's time-out is 1.5 s).
+    close_wait_max_ms: int = 250
     #: Capacity ramp of the closing, Nm/s: 0.5 kNm in 25 ms, the clutch's own lag;
     #: the matched engine needs little torque to lock.
     close_rate_nm_s: float = 20_000.0

@@ -625,6 +625,14 @@ class TorqueRecoveryMpc(_MpcPhase):
             self._capacity_cmd = min(self._capacity_cmd + m.close_rate_nm_s * dt, top)
         return self._capacity_cmd
 
+    def _late_close_slip_rad_s(self, inputs: PhaseInputs) -> float:
+        """The slip the match stage closes on once its wait is over, rad/s:
+        ``late_close_slip_rpm`` in proportion to the shift's mass (the locking
+        impulse ``J_e dw`` moves a lighter truck more)."""
+        mass = shift_mass_kg(inputs, self.cal)
+        return (self.match.cal.late_close_slip_rpm * mass / self.cal.nominal_mass_kg
+                * RAD_S_PER_RPM)
+
     def _stage_transitions(self, inputs: PhaseInputs, slip: float, running: bool) -> None:
         """Which stage runs this sample (docs/imsr.md, "Recovery stages")."""
         tcu, m = inputs.tcu, self.match.cal
@@ -643,7 +651,9 @@ class TorqueRecoveryMpc(_MpcPhase):
             self.mpc.begin()
         elif self.stage == "match" and (
             abs(slip) <= m.close_slip_rpm * RAD_S_PER_RPM
-            or in_stage_ms >= (m.close_after_crank_ms if self._cranked else m.close_after_ms)
+            or (in_stage_ms >= (m.close_after_crank_ms if self._cranked else m.close_after_ms)
+                and (abs(slip) <= self._late_close_slip_rad_s(inputs)
+                     or in_stage_ms >= m.close_wait_max_ms))
         ):
             self._capacity_cmd = max(self._capacity_cmd, m.close_start_nm)
             self._set_stage("close", inputs)

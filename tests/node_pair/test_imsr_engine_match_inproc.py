@@ -13,22 +13,23 @@ clutch only on a matched engine. Checked on the plant's truth (not the TCU's vie
   clutch dissipates at least its kinetic energy difference ``1/2 J_e dw^2`` (more
   with the engine's own torque); the bound is the slip whose energy is a tenth of the
   1.7 kJ pid spends on the smaller of the two shifts (the issue's 90 %): 143 rpm with
-  J_e 1.52 kg m^2 (until 2026-12-24 a round 130 rpm, 141 J). Not met on the 4->5 since
-  3217bd1 (159 rpm: an expected failure, its reason at the test). It is not near zero on an
-  upshift because the engine falls on its drag alone (no exhaust brake, about 1100
-  rpm/s) and the recovery waits for it at most ``close_after_ms`` (100 ms: the choice
-  that keeps imsr no slower than pid on bench-accel, docs/imsr.md). Measured: 4->5
-  121 rpm without the shuffle damper, 135 with it (the default; 250 rpm off at t3e);
-  5->4 18 rpm (the governor raises the engine at full torque; the input shaft's swing
-  then takes the slip to 112 rpm for a moment while the clutch closes: the
-  driveline's, not the engine's);
+  J_e 1.52 kg m^2 (until 2026-12-24 a round 130 rpm, 141 J). It is not near zero on
+  an upshift because the engine falls on its drag alone (no exhaust brake, about 1100
+  rpm/s) and the recovery waits for it ``close_after_ms`` (100 ms: the choice that
+  keeps imsr no slower than pid on bench-accel, docs/imsr.md), then closes once within
+  ``late_close_slip_rpm`` (140 rpm at this 25 t truck's nominal mass). Measured: 4->5
+  121 rpm without the shuffle damper, 135 with it (250 rpm off at t3e), 159 with the
+  damper's ramp correction (3217bd1; an expected failure until the late close), 126
+  rpm since; 5->4 18-28 rpm (the governor raises the engine at full torque; the input
+  shaft's swing then takes the slip to 112 rpm for a moment while the clutch closes:
+  the driveline's, not the engine's);
 * the clutch's friction work from t0 to t4 is at most a tenth of pid's on the same
   shift (the issue's 90 %), whose closing starts hundreds of rpm off (the baselines
   do not control the engine speed: decided, DESIGN.md section 6). Measured when the
   match was built: 73 J against 1701 J (4->5), 131 J against 2349 J (5->4); with the
   soft-constrained QP the 5->4 rose to 284 J (12 %; the input shaft swung to 152 rpm
   of slip under the closing clutch), and the shuffle damper brings it back to 162 J
-  (7 %); 4->5 70 J.
+  (7 %); 4->5 70 J; with the late close (140 rpm) 145 J (6 %) and 72 J.
 """
 
 from __future__ import annotations
@@ -81,15 +82,7 @@ def _friction_j(trace: Trace) -> float:
     return m[t4].clutch_friction_work_j - m[t0].clutch_friction_work_j
 
 
-@pytest.mark.parametrize(("source", "target"), [
-    pytest.param(4, 5, marks=pytest.mark.xfail(strict=True, reason=(
-        "159 rpm against the 143 rpm bound since the shuffle damper leaves the ramps' "
-        "wind-up alone (3217bd1; 141 rpm before): the locked driveline's tip-out swing "
-        "has the engine 14 rpm higher when its clutch opens, and on its drag alone "
-        "(1100 rpm/s) it does not make that up within close_after_ms; the friction "
-        "work stays under a tenth of pid's (test_friction_work_falls_with_the_match)"))),
-    (5, 4),
-])
+@pytest.mark.parametrize(("source", "target"), [(4, 5), (5, 4)])
 def test_engine_matched_before_the_clutch_locks(source: int, target: int) -> None:
     trace = _run("imsr", source, target)
     start, lock = _closing(trace)
