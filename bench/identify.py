@@ -87,6 +87,8 @@ class IdentificationScenario(Scenario):
         return out
 
     def update(self, obs: Observation) -> BenchCommand:
+        if obs.t_ms >= self.end_ms and self.done_at is None:
+            self.done_at = obs.t_ms  # the excitation has run to its end: the goal
         return self._command(
             run_state=RunState.END if obs.t_ms >= self.end_ms else RunState.RUN,
             drive_mode=DriveMode.HYBRID,

@@ -453,6 +453,9 @@ def run_one(
         interrupted=interrupted,
         # an attached TCU and plant run elsewhere: their counters are not ours to read
         expected_nodes=("BENCH",) if spec.attach else ("TCU", "PLANT", "BENCH"),
+        # an interrupted or failed run says so already
+        unfinished=(spec.scenario.unfinished() if error is None and not interrupted
+                    else None),
     )
     return RunResult(
         scenario=spec.scenario_name,

@@ -256,6 +256,15 @@ class Scenario:
     def update(self, obs: Observation) -> BenchCommand:
         raise NotImplementedError
 
+    def unfinished(self) -> str | None:
+        """What the scenario asked for and did not get, in one phrase; ``None`` once it
+        has reached its goal (its last shift made and the TCU back to idle). A run
+        that ends on its time-out short of the goal is not valid (bench.verdict): a
+        refused or never-started shift is not a completed one."""
+        if self.done_at is not None:
+            return None
+        return f"not finished by its {self.settings.timeout_s:g} s time-out"
+
     def _end_after_settle(self, obs: Observation, finished: bool) -> bool:
         if finished and self.done_at is None:
             self.done_at = obs.t_ms
@@ -284,6 +293,13 @@ class SingleShift(Scenario):
         self.request_ms = request_ms
         # the request, a shift (under 1 s on every strategy), the settling
         self.typical_s = (request_ms + 1_000 + SETTLE_MS) / 1e3
+
+    def unfinished(self) -> str | None:
+        if self.done_at is not None:
+            return None
+        return (f"the shift {self.start_gear}->{self.target_gear} requested at "
+                f"{self.request_ms / 1e3:g} s was not made by the run's "
+                f"{self.settings.timeout_s:g} s time-out")
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -343,9 +359,19 @@ class GearSweep(Scenario):
         if last_gear is None:
             last_gear = 8 if upshift else 1
         self.last_gear = last_gear
+        self.first_gear = self.requested
+        #: the gear the TCU last reported (ETC2), for :meth:`unfinished`
+        self.gear_seen: int | None = None
         # seven shifts while the truck speeds up (about 87 s) or slows down (about 72 s)
         shifts = abs(self.last_gear - self.requested)
         self.typical_s = (90.0 if upshift else 75.0) * shifts / 7
+
+    def unfinished(self) -> str | None:
+        if self.done_at is not None:
+            return None
+        return (f"the sweep {self.first_gear}->{self.last_gear} ended in gear "
+                f"{self.gear_seen if self.gear_seen is not None else '-'} at the run's "
+                f"{self.settings.timeout_s:g} s time-out")
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -357,6 +383,8 @@ class GearSweep(Scenario):
         return out
 
     def update(self, obs: Observation) -> BenchCommand:
+        if obs.current_gear is not None:
+            self.gear_seen = obs.current_gear
         idle = obs.tcu_phase == Phase.IDLE and obs.current_gear == self.requested
         speed = obs.input_speed_rpm or 0.0
         if idle and self.requested != self.last_gear:
@@ -405,6 +433,13 @@ class Pickup(Scenario):
         self.start_gear, self.speed_kmh, self.engine_on = start_gear, speed_kmh, engine_on
         self.mode = mode
         self.typical_s = (request_ms + 500 + SETTLE_MS) / 1e3  # a pickup takes < 0.5 s
+
+    def unfinished(self) -> str | None:
+        if self.done_at is not None:
+            return None
+        return (f"the pickup {self.start_gear}->neutral requested at "
+                f"{self.request_ms / 1e3:g} s was not made by the run's "
+                f"{self.settings.timeout_s:g} s time-out")
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()

@@ -8,7 +8,9 @@ a replay, a second sender with the same address, a burst of corrupt frames); no
 message timed out; the TCU
 never entered its safe state; every shift completed; no node saw a frame under
 its own source address that it did not send; a realtime run stayed within its
-deadline-miss budget; the run ran to its end without an error. Frames of
+deadline-miss budget; the run ran to its end without an error; the scenario reached
+its goal (its shifts made: a shift the TCU refused, or one never started by the
+run's time-out, is not a completed one). Frames of
 unknown ids and frames from senders a node does not accept are counted, not
 invalidating: a shared bus has other nodes. Frames lost on the way (a counter
 step within the max delta: the next frame was accepted) are counted, not
@@ -66,6 +68,8 @@ class RunFacts:
     :param error: the run ended on an error (a node died or went silent).
     :param interrupted: stopped by SIGINT/SIGTERM before its end.
     :param expected_nodes: nodes that must have reported their account.
+    :param unfinished: what the scenario asked for and did not get by its end
+        (:meth:`bench.scenarios.Scenario.unfinished`; ``None``: it reached its goal).
     """
 
     bus: Mapping[str, BusReport]
@@ -76,6 +80,7 @@ class RunFacts:
     error: str | None = None
     interrupted: bool = False
     expected_nodes: Sequence[str] = ()
+    unfinished: str | None = None
 
 
 def _counts(counts: Mapping[str, int], kinds: Sequence[str] | None = None) -> str:
@@ -127,6 +132,8 @@ def invalid_reasons(facts: RunFacts) -> list[str]:
         if not shift.get("completed"):
             why = shift.get("abort") or "not completed"
             reasons.append(f"shift {shift.get('from')}->{shift.get('to')} not completed ({why})")
+    if facts.unfinished is not None:
+        reasons.append(f"scenario unfinished: {facts.unfinished}")
     if facts.realtime and facts.deadline_misses > facts.miss_budget:
         reasons.append(
             f"{facts.deadline_misses} deadline misses, over the budget of {facts.miss_budget}"

@@ -386,6 +386,10 @@ class TorqueUnloadMpc(_MpcPhase):
         self._release_nm = 0.0
         #: the clutch's static reserve over the engine torque in this unload's gear, Nm
         self._reserve_nm = 0.0
+        #: the planned duration, ms: the envelope, or longer once a release in overrun
+        #: has started (:meth:`planned_duration_ms`)
+        self._plan_ms = 1.0
+        self._release_planned = False
 
     def reset(self, inputs: PhaseInputs) -> None:
         self._start(inputs)
@@ -413,6 +417,8 @@ class TorqueUnloadMpc(_MpcPhase):
                                 shift_mass_kg(inputs, self.cal))
         total = abs(self._u_model[0]) + abs(self._u_model[2])
         self._envelope_ms = max(1e3 * total / rate, self.mpc.future * self.mpc.sample_ms)
+        self._plan_ms = self._envelope_ms
+        self._release_planned = False
         self._start_u = self._u_model.copy()
         # a running engine leaves faster when its clutch is to open (the sooner it is
         # off line, the sooner its speed governor can bring it to the target gear's
@@ -427,9 +433,13 @@ class TorqueUnloadMpc(_MpcPhase):
             self._engine_envelope_ms = clamp(within, m.engine_unload_min_ms, self._envelope_ms)
 
     def planned_duration_ms(self) -> float:
-        """The input torque's envelope, ms (from :meth:`reset`): the jerk bound's
-        unload, which the sequencer's time-out must not cut short."""
-        return self._envelope_ms
+        """The unload's plan, ms, which the sequencer's time-out must not cut short: the
+        input torque's envelope (from :meth:`reset`: the jerk bound's unload), and once
+        a release in overrun has started, the time to its start plus the release of
+        the capacity it starts from at the jerk bound's torque rate (a dragged engine
+        on a light truck: the 9 t truck of upshift-2-3 requested on the engine's
+        governor released 250 Nm at 1.5 kNm/s from 380 ms on and timed out at 400)."""
+        return self._plan_ms
 
     def _capacity(self, inputs: PhaseInputs, engine_request: float, left: float,
                   rate: float) -> float:
@@ -467,6 +477,11 @@ class TorqueUnloadMpc(_MpcPhase):
                 # clutch slips the engine off line
                 step = rate * self.mpc.sample_ms * 1e-3
                 held = cal.clutch_margin * abs(inputs.tcu.engine_torque_nm)
+                if not self._release_planned:
+                    # the release starts: plan its fall at the jerk rate
+                    self._release_planned = True
+                    self._plan_ms = max(self._plan_ms, now - self._start_ms
+                                        + 1e3 * min(self._release_nm, held) / rate)
                 self._release_nm = max(min(self._release_nm, held) - step, 0.0)
                 return self._release_nm if self._release_nm >= 1.0 else 0.0
             reserve = self._reserve_nm

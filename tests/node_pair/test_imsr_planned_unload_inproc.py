@@ -34,3 +34,22 @@ def test_a_light_trucks_jerk_bounded_unload_outlasts_the_fixed_time_out(tmp_path
     pid = _run(tmp_path / "pid", "pid")
     (pid_shift,) = pid["shifts"]
     assert pid_shift["completed"] and pid_shift["t0_t1_ms"] < p.unload_timeout_ms
+
+
+def test_an_overrun_release_is_planned_too(tmp_path: Path) -> None:
+    """upshift-2-3 on a 9 t truck requested at 2 s: the 800 Nm have taken it to the
+    engine's governor, the engine drags (-10 % torque) while the EM drives, and the
+    unload's release in overrun lets the clutch go at the 9 t jerk rate (some 250 Nm
+    at 1.5 kNm/s) after the EM's short envelope. Its plan is then the time to the
+    release plus the release; with the envelope alone the sequencer timed the unload
+    out at 400 ms (the run invalid, its retry at -7.9 m/s^3)."""
+    p = SequencerParams()
+    assert cli.main(["run", "--scenario", "upshift-2-3", "--strategy", "imsr",
+                     "--transport", "inproc", "--no-plots", "--out", str(tmp_path),
+                     "--set", "mass_kg=9000", "--set", "grade_deg=0",
+                     "--set", "request_ms=2000"]) in (0, 3)
+    run = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]
+    assert run["valid"], run.get("invalid_reasons")
+    (shift,) = run["shifts"]
+    assert shift["completed"]
+    assert p.unload_timeout_ms < shift["t0_t1_ms"] < p.planned_timeout_max_ms

@@ -61,6 +61,11 @@ def _with(node: str, account: BusReport) -> dict[str, BusReport]:
         (RunFacts(CLEAN, DONE, error="TCU went silent at tick 812"),
          ["error: TCU went silent at tick 812"]),
         (RunFacts(CLEAN, DONE, interrupted=True), ["interrupted before its end"]),
+        # a requested shift the TCU refused, or never started: no shift entry at all
+        (RunFacts(CLEAN, (), unfinished="the shift 2->3 requested at 2 s was not made by "
+                  "the run's 30 s time-out"),
+         ["scenario unfinished: the shift 2->3 requested at 2 s was not made by the run's "
+          "30 s time-out"]),
         (RunFacts({"BENCH": BusReport()}, DONE, expected_nodes=("TCU", "PLANT", "BENCH")),
          ["TCU did not report its bus counters", "PLANT did not report its bus counters"]),
     ],
