@@ -86,6 +86,9 @@ class IdentificationScenario(Scenario):
                    engine_on="true")
         return out
 
+    def goal(self) -> str:
+        return f"the excitation to {self.end_ms / 1e3:g} s"
+
     def update(self, obs: Observation) -> BenchCommand:
         if obs.t_ms >= self.end_ms and self.done_at is None:
             self.done_at = obs.t_ms  # the excitation has run to its end: the goal

@@ -263,7 +263,11 @@ class Scenario:
         refused or never-started shift is not a completed one."""
         if self.done_at is not None:
             return None
-        return f"not finished by its {self.settings.timeout_s:g} s time-out"
+        return f"{self.goal()} was not made by the run's {self.settings.timeout_s:g} s time-out"
+
+    def goal(self) -> str:
+        """The scenario's goal in one phrase (for :meth:`unfinished`)."""
+        return "its goal"
 
     def _end_after_settle(self, obs: Observation, finished: bool) -> bool:
         if finished and self.done_at is None:
@@ -294,12 +298,9 @@ class SingleShift(Scenario):
         # the request, a shift (under 1 s on every strategy), the settling
         self.typical_s = (request_ms + 1_000 + SETTLE_MS) / 1e3
 
-    def unfinished(self) -> str | None:
-        if self.done_at is not None:
-            return None
+    def goal(self) -> str:
         return (f"the shift {self.start_gear}->{self.target_gear} requested at "
-                f"{self.request_ms / 1e3:g} s was not made by the run's "
-                f"{self.settings.timeout_s:g} s time-out")
+                f"{self.request_ms / 1e3:g} s")
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
@@ -434,12 +435,8 @@ class Pickup(Scenario):
         self.mode = mode
         self.typical_s = (request_ms + 500 + SETTLE_MS) / 1e3  # a pickup takes < 0.5 s
 
-    def unfinished(self) -> str | None:
-        if self.done_at is not None:
-            return None
-        return (f"the pickup {self.start_gear}->neutral requested at "
-                f"{self.request_ms / 1e3:g} s was not made by the run's "
-                f"{self.settings.timeout_s:g} s time-out")
+    def goal(self) -> str:
+        return f"the pickup {self.start_gear}->neutral requested at {self.request_ms / 1e3:g} s"
 
     def plant_settings(self) -> dict[str, str]:
         out = super().plant_settings()
