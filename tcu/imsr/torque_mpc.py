@@ -528,16 +528,21 @@ class TorqueUnloadMpc(_MpcPhase):
         u_prev = self._u_model.copy()
         u_prev[0] = engine_env
         cap_prev = u_prev[1]
-        em_floor = min(0.0, em_env)
-        if em_env > 0.0 and off_line:
+        # the EM between its envelope and zero
+        em_lo, em_hi = min(0.0, em_env), max(0.0, em_env)
+        if off_line:
             # the input torque is the EM's, so the EM follows its envelope within the
-            # band from below too. The input torque's band alone does not hold it
-            # there: its prediction is the reference gear's (5th), and in 1st the MPC
+            # band on the side of zero too. The input torque's band alone does not hold
+            # it there: its prediction is the reference gear's (5th), and in 1st the MPC
             # took the EM down 2.7 times faster than the bound (bench-accel 1->2:
-            # -12.9 m/s^3 as the sleeve left)
-            em_floor = em_env - self.cal.torque_band_nm
-        u_min = np.array([engine_env, cap_prev, max(em_min, em_floor)])
-        u_max = np.array([engine_env, cap_prev, min(em_max, max(0.0, em_env))])
+            # -12.9 m/s^3 as the sleeve left); regenerating, the same (an EV 5->4
+            # under -600 Nm unloaded in 21 ms against its 52 ms envelope)
+            if em_env > 0.0:
+                em_lo = em_env - self.cal.torque_band_nm
+            elif em_env < 0.0:
+                em_hi = em_env + self.cal.torque_band_nm
+        u_min = np.array([engine_env, cap_prev, max(em_min, em_lo)])
+        u_max = np.array([engine_env, cap_prev, min(em_max, em_hi)])
         u_prev[2] = clamp(u_prev[2], u_min[2], u_max[2])
         du = np.array([_INF, 0.0, self.cal.du_max_nm[2]])
         u = self.mpc.step("locked", y, u_prev, ref, u_min, u_max, y_min, y_max, du)

@@ -36,3 +36,25 @@ def test_an_ev_unload_in_first_keeps_to_the_jerk_bound(tmp_path: Path) -> None:
                          - params.sequencer.unload_torque_tolerance_nm) / rate
     assert shift["t0_t1_ms"] >= shortest_ms
     assert abs(shift["max_jerk"]) < 10.0
+
+
+EV_5_4_REGEN = ["--set", "drive_mode=ev", "--set", "engine_on=false", "--set", "mode_after=ev"]
+
+
+def test_a_regenerating_ev_unload_keeps_to_the_jerk_bound_too(tmp_path: Path) -> None:
+    """The mirror case: downshift-5-4 in EV, the EM regenerating (-600 Nm at its limit
+    for the -1200 Nm asked). The bound in 5th is 11.4 kNm/s, 52 ms for the 600 Nm; the
+    EM may run up to the band above its envelope, so at least (600 - 150 - 30) / 11430
+    s = 37 ms. Before (the envelope a bound from below only), 21 ms."""
+    assert cli.main(["run", "--scenario", "downshift-5-4", "--strategy", "imsr", "--transport",
+                     "inproc", "--no-plots", "--out", str(tmp_path), *EV_5_4_REGEN]) == 0
+    run: dict[str, Any] = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]
+    assert run["valid"]
+    (shift,) = run["shifts"]
+    assert shift["completed"] and (shift["from"], shift["to"]) == (5, 4)
+    params, cal = TcuParams(), ImsrParams().torque_mpc
+    rate = torque_rate_nm_s(params, cal, 5)
+    shortest_ms = 1e3 * (600.0 - cal.torque_band_nm
+                         - params.sequencer.unload_torque_tolerance_nm) / rate
+    assert shift["t0_t1_ms"] >= shortest_ms
+    assert abs(shift["max_jerk"]) < 10.0
