@@ -289,9 +289,9 @@ class EngineMatchCalibration:
     #: mass. At 25 t bench-accel's upshifts close at 86-131 rpm after the 100 ms
     #: (|jerk| 5.4-8.8 m/s^3); sim2-heavy's 4->5 at 9 t closed at 216 rpm (-12.9
     #: m/s^3, its engine 580 rpm above the target at t0 and falling on its drag at
-    #: 1300 rpm/s); waiting to 50 rpm there: -6.3 m/s^3, 70 ms shorter (the matched
-    #: lock needs no slip stage) and 18 J instead of 151 (docs/imsr.md, "Closing on a
-    #: light truck").
+    #: 1300 rpm/s); waiting to 50 rpm there: -6.3 m/s^3, 874 ms instead of 955 (the
+    #: matched lock needs no slip stage) and 16 J instead of 151 (docs/imsr.md,
+    #: "Closing on a light truck").
     late_close_slip_rpm: float = 140.0
     #: The longest wait of the match stage for that slip, ms (then it closes as
     #: without matching; the recovery's time-out is 1.5 s).

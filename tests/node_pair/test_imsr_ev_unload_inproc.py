@@ -23,19 +23,27 @@ EV_1_2 = ["--set", "start_gear=1", "--set", "drive_mode=ev", "--set", "engine_on
           "--set", "torque_demand_nm=600", "--set", "mode_after=ev"]
 
 
-def test_an_ev_unload_in_first_keeps_to_the_jerk_bound(tmp_path: Path) -> None:
-    assert cli.main(["run", "--scenario", "upshift-2-3", "--strategy", "imsr", "--transport",
-                     "inproc", "--no-plots", "--out", str(tmp_path), *EV_1_2]) == 0
-    run: dict[str, Any] = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]
+def _ev_unload(out: Path, scenario: str, settings: list[str],
+               shift: tuple[int, int]) -> None:
+    """Run ``scenario`` with imsr in EV and check its one shift: completed, under 10
+    m/s^3, its unload not shorter than the EM's 600 Nm at the jerk bound's rate in the
+    source gear less the torque band and the sequencer's unload tolerance."""
+    assert cli.main(["run", "--scenario", scenario, "--strategy", "imsr", "--transport",
+                     "inproc", "--no-plots", "--out", str(out), *settings]) == 0
+    run: dict[str, Any] = json.loads((out / "metrics.json").read_text())["runs"][0]
     assert run["valid"]
-    (shift,) = run["shifts"]
-    assert shift["completed"] and (shift["from"], shift["to"]) == (1, 2)
+    (made,) = run["shifts"]
+    assert made["completed"] and (made["from"], made["to"]) == shift
     params, cal = TcuParams(), ImsrParams().torque_mpc
-    rate = torque_rate_nm_s(params, cal, 1)
+    rate = torque_rate_nm_s(params, cal, shift[0])
     shortest_ms = 1e3 * (600.0 - cal.torque_band_nm
                          - params.sequencer.unload_torque_tolerance_nm) / rate
-    assert shift["t0_t1_ms"] >= shortest_ms
-    assert abs(shift["max_jerk"]) < 10.0
+    assert made["t0_t1_ms"] >= shortest_ms
+    assert abs(made["max_jerk"]) < 10.0
+
+
+def test_an_ev_unload_in_first_keeps_to_the_jerk_bound(tmp_path: Path) -> None:
+    _ev_unload(tmp_path, "upshift-2-3", EV_1_2, (1, 2))
 
 
 EV_5_4_REGEN = ["--set", "drive_mode=ev", "--set", "engine_on=false", "--set", "mode_after=ev"]
@@ -46,15 +54,4 @@ def test_a_regenerating_ev_unload_keeps_to_the_jerk_bound_too(tmp_path: Path) ->
     for the -1200 Nm asked). The bound in 5th is 11.4 kNm/s, 52 ms for the 600 Nm; the
     EM may run up to the band above its envelope, so at least (600 - 150 - 30) / 11430
     s = 37 ms. Before (the envelope a bound from below only), 21 ms."""
-    assert cli.main(["run", "--scenario", "downshift-5-4", "--strategy", "imsr", "--transport",
-                     "inproc", "--no-plots", "--out", str(tmp_path), *EV_5_4_REGEN]) == 0
-    run: dict[str, Any] = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]
-    assert run["valid"]
-    (shift,) = run["shifts"]
-    assert shift["completed"] and (shift["from"], shift["to"]) == (5, 4)
-    params, cal = TcuParams(), ImsrParams().torque_mpc
-    rate = torque_rate_nm_s(params, cal, 5)
-    shortest_ms = 1e3 * (600.0 - cal.torque_band_nm
-                         - params.sequencer.unload_torque_tolerance_nm) / rate
-    assert shift["t0_t1_ms"] >= shortest_ms
-    assert abs(shift["max_jerk"]) < 10.0
+    _ev_unload(tmp_path, "downshift-5-4", EV_5_4_REGEN, (5, 4))
