@@ -299,6 +299,18 @@ def runs_table(runs: Sequence[Run]) -> list[str]:
     return _markdown(header, rows)
 
 
+def invalid_runs(runs: Sequence[Run]) -> list[str]:
+    """One line per invalid run with the verdict's reasons (metrics.json
+    ``invalid_reasons``), so that a "no" in the runs table is never left unexplained;
+    empty when every run is valid."""
+    lines = []
+    for r in runs:
+        if not r["valid"]:
+            reasons = "; ".join(r.get("invalid_reasons") or ()) or "no reason recorded"
+            lines.append(f"- {r['scenario']} / {r['strategy']}: {reasons}")
+    return lines
+
+
 def build_markdown(metrics: Mapping[str, Any], plots: Sequence[str] = ()) -> str:
     """The whole report.md text."""
     runs: list[Run] = list(metrics["runs"])
@@ -315,6 +327,9 @@ def build_markdown(metrics: Mapping[str, Any], plots: Sequence[str] = ()) -> str
         *runs_table(runs),
         "",
     ]
+    invalid = invalid_runs(runs)
+    if invalid:
+        lines += ["### Invalid runs (the verdict's reasons)", "", *invalid, ""]
     if any(r["scenario"] == "sim1" for r in runs):
         lines += ["## Simulation condition 1 (Table 3)", "", *table3(runs), ""]
         phases = jerk_phase_table(runs)

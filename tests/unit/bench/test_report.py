@@ -86,3 +86,18 @@ def test_plots_of_a_completed_and_an_aborted_shift(tmp_path: Path) -> None:
     names = sorted(p.name for p in paths)
     assert names == ["bench-accel-imsr-shifts.png", "bench-accel-imsr.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_an_invalid_run_is_listed_with_its_reasons() -> None:
+    bad = _run("upshift-2-3", "imsr", [])
+    bad["valid"] = False
+    bad["invalid_reasons"] = ["scenario unfinished: the shift 2->3 requested at 2 s was "
+                              "not made by the run's 30 s time-out", "1 e2e error"]
+    metrics = {"version": 1, "runs": [_run("sim1", "none", [_shift()]), bad]}
+    text = build_markdown(metrics)
+    assert "### Invalid runs (the verdict's reasons)" in text
+    assert ("- upshift-2-3 / imsr: scenario unfinished: the shift 2->3 requested at 2 s "
+            "was not made by the run's 30 s time-out; 1 e2e error") in text
+    assert "sim1 / none" not in text  # a valid run is not listed
+    good = {"version": 1, "runs": [_run("sim1", "none", [_shift()])]}
+    assert "Invalid runs" not in build_markdown(good)
