@@ -291,6 +291,9 @@ class VehicleEstimate:
     converged: bool
     true_mass_kg: float
     true_grade_deg: float
+    #: EstState's name, lower case: ``nominal``, ``converged`` or ``lighter`` (the
+    #: jerk bound used mass_kg + 2 mass_std_kg, lighter than nominal)
+    state: str = "nominal"
 
     @property
     def mass_error_kg(self) -> float:
@@ -312,6 +315,7 @@ class VehicleEstimate:
             converged=bool(item["converged"]),
             true_mass_kg=number("mass_kg") - number("mass_error_kg"),
             true_grade_deg=number("grade_deg") - number("grade_error_deg"),
+            state=str(item.get("state", "converged" if item["converged"] else "nominal")),
         )
 
     def as_json(self) -> dict[str, object]:
@@ -320,6 +324,7 @@ class VehicleEstimate:
             "grade_deg": round(self.grade_deg, 3),
             "mass_std_kg": round(self.mass_std_kg, 1),
             "converged": self.converged,
+            "state": self.state,
             "mass_error_kg": round(self.mass_error_kg, 1),
             "mass_error_pct": round(100.0 * self.mass_error_kg / self.true_mass_kg, 2)
             if self.true_mass_kg > 0

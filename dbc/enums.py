@@ -406,10 +406,11 @@ class SimState(IntEnum):
 
 @bus_enum(("TCU_VEH", "EstState"))
 class MassEstimateState(IntEnum):
-    """TCU_VEH EstState: whether the TCU's mass estimate has converged (and is used)."""
+    """TCU_VEH EstState: which mass the TCU's jerk bound uses (tcu.mass_grade)."""
 
-    NOMINAL = 0
-    CONVERGED = 1
+    NOMINAL = 0  # not converged: the nominal mass
+    CONVERGED = 1  # the estimate
+    LIGHTER = 2  # not converged, lighter than nominal with confidence: its upper bound
 
 
 @bus_enum(("SIM_ACK", "SimAckKind"))

@@ -34,7 +34,13 @@ sin(alpha))``: ``y = phi' theta``, ``phi = (dv/dt, 1)``.
   bounded by the prior's (a reset-free bound).
 * ``converged``: the mass's standard error (residual spread times the covariance) is
   within :attr:`MassGradeCalibration.converged_fraction` of the estimate; until then
-  the user of the estimate is to use its nominal mass and say so.
+  the user of the estimate is to use its nominal mass and say so, unless
+* ``lighter_bound_kg``: before convergence, an estimate already within
+  :attr:`MassGradeCalibration.usable_fraction` whose upper bound (``lighter_sigmas``
+  standard errors above it) is still under the prior mass says "a lighter truck than
+  nominal" with confidence; a jerk bound then uses that upper bound, the heaviest mass
+  the data leave plausible (:func:`jerk_bound_mass_kg`): never more aggressive than
+  the nominal mass, and on a 9 t truck 0.5 s after a tip-in some 2.5 times gentler.
 
 No I/O, time passed in (:meth:`MassGradeEstimator.update`).
 """
@@ -92,6 +98,19 @@ class MassGradeCalibration:
     #: 25.4 t for 25 t after 0.5 s, 1.5 % after 1 s: tests/node_pair).
     converged_fraction: float = 0.03
     min_excited_s: float = 1.0
+    #: Before convergence: an estimate whose standard error is within this fraction
+    #: of it (and plausible) is usable on the light side: when its value plus
+    #: :attr:`lighter_sigmas` standard errors is under :attr:`prior_mass_kg`, that
+    #: upper bound is :attr:`MassGradeEstimate.lighter_bound_kg`. 10 %: bench-accel's
+    #: EV launch gives 386 +- 4090 kg at its 1->2 (the speed gate opens late), which
+    #: must not count; the robustness grid's 9 t launches give 120-310 kg (1.3-3.4 %)
+    #: at 0.5 s. The standard error counts only the noise: at 0.5 s the 9 t
+    #: estimates are 3-10 % light, 2-7 standard errors, so the upper bound is still
+    #: at or under the truth (a jerk bound some 5 % keener than exact), where the
+    #: nominal 25 t made it 2.8 times keener. 2 sigmas (tried: the campaign's 300
+    #: imsr shifts 85.0 -> 95.7 % under 10 m/s^3, docs/robustness.md).
+    usable_fraction: float = 0.10
+    lighter_sigmas: float = 2.0
     min_mass_kg: float = 4_000.0
     max_mass_kg: float = 70_000.0
 
@@ -275,6 +294,9 @@ class MassGradeEstimator:
         limit = c.converged_fraction * (2.0 if self._converged else 1.0)
         excited = self._excited_ms * 1e-3 >= c.min_excited_s
         self._converged = plausible and excited and std <= limit * mass
+        upper = mass + c.lighter_sigmas * std
+        lighter = (not self._converged and plausible and self._updates > 0
+                   and std <= c.usable_fraction * mass and upper < c.prior_mass_kg)
         return MassGradeEstimate(
             mass_kg=mass,
             grade_rad=grade,
@@ -282,18 +304,23 @@ class MassGradeEstimator:
             converged=self._converged,
             updates=self._updates,
             excited_s=self._excited_ms * 1e-3,
+            lighter_bound_kg=upper if lighter else None,
         )
 
 
 def jerk_bound_mass_kg(estimate: MassGradeEstimate | None, nominal_mass_kg: float) -> float:
-    """The mass a jerk bound is to use: the estimate once converged, else the nominal
-    mass (the caller reports which: :attr:`MassGradeEstimate.converged`).
+    """The mass a jerk bound is to use: the estimate once converged; before that its
+    upper bound where the data already show a lighter truck
+    (:attr:`MassGradeEstimate.lighter_bound_kg`, never above the nominal mass); else
+    the nominal mass (TCU_VEH EstState says which).
 
     :param estimate: the estimate at the shift's start, ``None`` if there is none.
     :param nominal_mass_kg: the nominal mass.
     """
     if estimate is not None and estimate.converged:
         return estimate.mass_kg
+    if estimate is not None and estimate.lighter_bound_kg is not None:
+        return min(estimate.lighter_bound_kg, nominal_mass_kg)
     return nominal_mass_kg
 
 

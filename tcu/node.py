@@ -444,7 +444,9 @@ class TcuNode(CanNode):
                 "EstRoadGrade": min(max(v.grade_deg, -45.0), 45.0),
                 "EstMassStd": min(v.mass_std_kg, 40950.0),
                 "EstState": int(
-                    MassEstimateState.CONVERGED if v.converged else MassEstimateState.NOMINAL
+                    MassEstimateState.CONVERGED if v.converged
+                    else MassEstimateState.LIGHTER if v.lighter_bound_kg is not None
+                    else MassEstimateState.NOMINAL
                 ),
             }
         raise KeyError(f"the TCU does not send {name}")

@@ -43,6 +43,11 @@ class MassGradeEstimate:
     #: RLS updates so far and the time spent gated on with excitation, s.
     updates: int = 0
     excited_s: float = 0.0
+    #: Not converged, but the data already place the truck below the prior mass: the
+    #: heaviest mass they leave plausible (mass plus
+    #: :attr:`~tcu.mass_grade.MassGradeCalibration.lighter_sigmas` standard errors),
+    #: kg; ``None`` otherwise (:func:`tcu.mass_grade.jerk_bound_mass_kg`).
+    lighter_bound_kg: float | None = None
 
     @property
     def grade_deg(self) -> float:

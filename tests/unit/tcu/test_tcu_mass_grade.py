@@ -118,6 +118,47 @@ def test_converges_on_closed_form_data(mass: float, grade: float) -> None:
                 assert e.grade_deg == pytest.approx(grade, abs=0.05), k
 
 
+@pytest.mark.parametrize(("mass", "grade"), [(9_200.0, 5.0), (9_200.0, -5.0), (15_000.0, 0.0),
+                                             (25_000.0, 5.0), (40_000.0, -3.0)])
+def test_lighter_bound_before_convergence(mass: float, grade: float) -> None:
+    """Before convergence (the first excited second) a truck the data already place
+    under the prior gets an upper bound, the estimate plus two standard errors: on this
+    closed-form drive it comes 0.6-0.7 s in, always over the truth, and goes when the
+    estimate converges; a truck at or over the prior never gets one (the jerk bound
+    keeps the nominal mass: never keener than it)."""
+    est = estimator()
+    trace = drive(est, Drive(mass, grade), 0, 4_000, noise_n=300.0)
+    first = next(k for k, e in trace if e.converged)
+    bounded = [(k, e) for k, e in trace if e.lighter_bound_kg is not None]
+    if mass >= MassGradeCalibration().prior_mass_kg:
+        assert not bounded
+        return
+    assert bounded and bounded[0][0] <= 700
+    for k, e in bounded:
+        assert k < first and not e.converged
+        assert e.lighter_bound_kg == pytest.approx(e.mass_kg + 2.0 * e.mass_std_kg)
+        assert mass <= e.lighter_bound_kg < MassGradeCalibration().prior_mass_kg, k
+        assert jerk_bound_mass_kg(e, 25_000.0) == e.lighter_bound_kg
+
+
+def test_jerk_bound_takes_the_lighter_bound_never_above_nominal() -> None:
+    unsure = MassGradeEstimate(9_000.0, 0.0, 300.0, converged=False, lighter_bound_kg=9_600.0)
+    assert jerk_bound_mass_kg(unsure, 25_000.0) == 9_600.0
+    assert jerk_bound_mass_kg(unsure, 8_000.0) == 8_000.0  # a nominal under it wins
+    vague = MassGradeEstimate(386.0, 0.0, 4_090.0, converged=False)  # EV launch, 1->2
+    assert jerk_bound_mass_kg(vague, 25_000.0) == 25_000.0
+
+
+def test_no_lighter_bound_from_a_vague_estimate() -> None:
+    """An estimate whose standard error is over a tenth of it gives no bound, however
+    light it reads (bench-accel's EV launch read 386 +- 4090 kg at its 1->2)."""
+    est = estimator()
+    trace = drive(est, Drive(9_200.0, 5.0), 0, 4_000, noise_n=300.0)
+    for _, e in trace:
+        if e.mass_std_kg > 0.1 * e.mass_kg:
+            assert e.lighter_bound_kg is None
+
+
 def test_not_converged_without_excitation() -> None:
     """Steady speed: the mass is not observable (only m a + c is); the estimator must
     not claim it, and the nominal mass is what a user takes."""
