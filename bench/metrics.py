@@ -287,12 +287,13 @@ class VehicleEstimate:
     mass_kg: float
     grade_deg: float
     mass_std_kg: float
-    #: the TCU took it for its jerk bound (EstState Converged); else its nominal mass
+    #: the TCU took it for its jerk bound (EstState Converged); else :attr:`state` says
+    #: whether it took the nominal mass or the lighter bound
     converged: bool
     true_mass_kg: float
     true_grade_deg: float
     #: EstState's name, lower case: ``nominal``, ``converged`` or ``lighter`` (the
-    #: jerk bound used mass_kg + 2 mass_std_kg, lighter than nominal)
+    #: jerk bound used mass_kg + ``lighter_sigmas`` (2) mass_std_kg, under nominal)
     state: str = "nominal"
 
     @property

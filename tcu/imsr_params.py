@@ -139,8 +139,11 @@ class TorqueMpcCalibration:
     #: locked point's input-torque fit is 77 %, the slipping point's 99.7 %).
     increment_weights: tuple[float, float, float] = (100.0, 10.0, 10.0)
     #: Jerk bound, m/s^3, and the nominal vehicle mass it is converted with [N]
-    #: (Table 2: 25 t) until the TCU's mass estimate has converged (tcu.mass_grade;
-    #: then the estimate at t0, ``torque_mpc.shift_mass_kg``).
+    #: (Table 2: 25 t) until the TCU's mass estimate has converged or shows a lighter
+    #: truck (tcu.mass_grade.jerk_bound_mass_kg; then the estimate at t0 or its
+    #: lighter bound, ``torque_mpc.shift_mass_kg``). The estimator's prior
+    #: (``MassGradeCalibration.prior_mass_kg``) is the same 25 t: EstState "Lighter"
+    #: is judged against the prior, the bound never exceeds this nominal mass.
     jerk_limit_m_s3: float = 5.0
     nominal_mass_kg: float = 25_000.0
     #: Band of the input torque around its rate-limited reference (eq. 15 y bounds), Nm.
@@ -281,8 +284,8 @@ class EngineMatchCalibration:
     #: still 100 rpm short locks with a jerk (sim1: 11.9 m/s^3 with 100 ms, 8.7 with 150).
     close_after_crank_ms: int = 150
     #: ... but past that wait the clutch closes only once the slip is within this, rpm
-    #: at the nominal mass and in proportion to the shift's mass (the estimate once
-    #: converged: ``torque_mpc.shift_mass_kg``), or at ``close_wait_max_ms`` in any
+    #: at the nominal mass and in proportion to the shift's mass (the jerk bound's:
+    #: ``torque_mpc.shift_mass_kg``), or at ``close_wait_max_ms`` in any
     #: case. Closing on a slip ``dw`` brings the engine's inertia onto the input in
     #: the closing's few tens of ms: an impulse ``J_e dw`` that the vehicle feels as
     #: a jerk ``~ J_e dw / m``, so the same jerk allows a slip in proportion to the

@@ -38,9 +38,11 @@ sin(alpha))``: ``y = phi' theta``, ``phi = (dv/dt, 1)``.
 * ``lighter_bound_kg``: before convergence, an estimate already within
   :attr:`MassGradeCalibration.usable_fraction` whose upper bound (``lighter_sigmas``
   standard errors above it) is still under the prior mass says "a lighter truck than
-  nominal" with confidence; a jerk bound then uses that upper bound, the heaviest mass
-  the data leave plausible (:func:`jerk_bound_mass_kg`): never more aggressive than
-  the nominal mass, and on a 9 t truck 0.5 s after a tip-in some 2.5 times gentler.
+  nominal"; a jerk bound then uses that upper bound (:func:`jerk_bound_mass_kg`):
+  never keener than the nominal mass, and on a 9 t truck 0.5 s after a tip-in some
+  2.5 times gentler. It is an upper bound on the noise only: an early estimate also
+  carries the tip-in's bias (on the robustness grid the bound was 0.75-1.34 times the
+  truth where it was used), which errs gentle when it reads light.
 
 No I/O, time passed in (:meth:`MassGradeEstimator.update`).
 """
@@ -50,7 +52,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from dbc.enums import ClutchState
+from dbc.enums import ClutchState, MassEstimateState
 from tcu.params import RAD_S_PER_RPM, TcuParams, VehicleNominal
 from tcu.signals import MassGradeEstimate, TcuInputs, input_torque_estimate_nm
 
@@ -103,12 +105,13 @@ class MassGradeCalibration:
     #: :attr:`lighter_sigmas` standard errors is under :attr:`prior_mass_kg`, that
     #: upper bound is :attr:`MassGradeEstimate.lighter_bound_kg`. 10 %: bench-accel's
     #: EV launch gives 386 +- 4090 kg at its 1->2 (the speed gate opens late), which
-    #: must not count; the robustness grid's 9 t launches give 120-310 kg (1.3-3.4 %)
-    #: at 0.5 s. The standard error counts only the noise: at 0.5 s the 9 t
-    #: estimates are 3-10 % light, 2-7 standard errors, so the upper bound is still
-    #: at or under the truth (a jerk bound some 5 % keener than exact), where the
-    #: nominal 25 t made it 2.8 times keener. 2 sigmas (tried: the campaign's 300
-    #: imsr shifts 85.0 -> 95.7 % under 10 m/s^3, docs/robustness.md).
+    #: must not count; the robustness grid's launches give 1.2-1.6 % (upshift-2-3)
+    #: and 6.3-6.9 % (downshift-5-4) at 0.5 s. The standard error counts only the
+    #: noise, not the tip-in's bias: on the grid the bound was 0.75-1.34 times the
+    #: truth where it was used (downshift-5-4 braking: 28 t on +8 deg read 18.7 +-
+    #: 1.2 t, a gentler bound than exact; 9 t on -8 deg 10.6 +- 0.7 t, 1.34 times
+    #: keener than exact, where the nominal 25 t was 2.8 times). 2 sigmas (the
+    #: campaign's 300 imsr shifts 85.0 -> 95.7 % under 10 m/s^3, docs/robustness.md).
     usable_fraction: float = 0.10
     lighter_sigmas: float = 2.0
     min_mass_kg: float = 4_000.0
@@ -322,6 +325,16 @@ def jerk_bound_mass_kg(estimate: MassGradeEstimate | None, nominal_mass_kg: floa
     if estimate is not None and estimate.lighter_bound_kg is not None:
         return min(estimate.lighter_bound_kg, nominal_mass_kg)
     return nominal_mass_kg
+
+
+def estimate_state(estimate: MassGradeEstimate) -> MassEstimateState:
+    """TCU_VEH EstState of an estimate: which mass a jerk bound takes from it
+    (:func:`jerk_bound_mass_kg`)."""
+    if estimate.converged:
+        return MassEstimateState.CONVERGED
+    if estimate.lighter_bound_kg is not None:
+        return MassEstimateState.LIGHTER
+    return MassEstimateState.NOMINAL
 
 
 def longitudinal_sample(

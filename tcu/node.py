@@ -49,6 +49,7 @@ from dbc.j1939 import split_percent_torque as split_percent
 from dbc.runtime import BusReport, CanNode, StepTimes
 from tcu.core import TcuCore, TcuOutputs
 from tcu.imsr_params import ImsrParams, ShuffleDampingCalibration, TorqueMpcCalibration
+from tcu.mass_grade import estimate_state
 from tcu.params import TcuParams
 from tcu.signals import TcuInputs
 from tcu.strategies import imsr
@@ -443,10 +444,6 @@ class TcuNode(CanNode):
                 "EstVehicleMass": min(max(v.mass_kg, 0.0), 65535.0),
                 "EstRoadGrade": min(max(v.grade_deg, -45.0), 45.0),
                 "EstMassStd": min(v.mass_std_kg, 40950.0),
-                "EstState": int(
-                    MassEstimateState.CONVERGED if v.converged
-                    else MassEstimateState.LIGHTER if v.lighter_bound_kg is not None
-                    else MassEstimateState.NOMINAL
-                ),
+                "EstState": int(estimate_state(v)),
             }
         raise KeyError(f"the TCU does not send {name}")

@@ -44,9 +44,10 @@ class MassGradeEstimate:
     updates: int = 0
     excited_s: float = 0.0
     #: Not converged, but the data already place the truck below the prior mass: the
-    #: heaviest mass they leave plausible (mass plus
-    #: :attr:`~tcu.mass_grade.MassGradeCalibration.lighter_sigmas` standard errors),
-    #: kg; ``None`` otherwise (:func:`tcu.mass_grade.jerk_bound_mass_kg`).
+    #: estimate's upper bound for the noise (mass plus
+    #: :attr:`~tcu.mass_grade.MassGradeCalibration.lighter_sigmas` standard errors;
+    #: the tip-in's bias is not in it), kg; ``None`` otherwise
+    #: (:func:`tcu.mass_grade.jerk_bound_mass_kg`).
     lighter_bound_kg: float | None = None
 
     @property

@@ -119,9 +119,10 @@ def unload_reserve_nm(params: TcuParams, cal: EngineMatchCalibration, gear: int)
 
 
 def shift_mass_kg(inputs: PhaseInputs, cal: TorqueMpcCalibration) -> float:
-    """The mass of this shift's jerk bound: the TCU's estimate at t0 once it has
-    converged, else the nominal mass (``ShiftContext.vehicle.converged`` says which;
-    TCU_VEH carries it on the bus).
+    """The mass of this shift's jerk bound (and of the late close's slip tolerance):
+    the TCU's estimate at t0 once it has converged, before that its lighter bound
+    where it has one, else the nominal mass (:func:`tcu.mass_grade.jerk_bound_mass_kg`;
+    TCU_VEH EstState says which on the bus).
 
     :param inputs: phase inputs (the shift's context).
     :param cal: MPC calibration (the nominal mass).

@@ -8,9 +8,9 @@ from pathlib import Path
 import can
 import pytest
 
-from bench.analysis import ANALYSIS_MESSAGES, daq_trace, shifts
+from bench.analysis import ANALYSIS_MESSAGES, daq_trace, shifts, vehicle_estimate_at
 from bench.logread import read_log
-from bench.metrics import ShiftMetrics
+from bench.metrics import ShiftMarks, ShiftMetrics
 from bench.recorder import Recorder
 from dbc import database
 from dbc.codec import Packer
@@ -74,6 +74,7 @@ def test_a_recorded_shift_gives_its_marks_jerk_and_friction_work(tmp_path: Path)
     est = shift.vehicle_estimate
     assert est is not None  # the first frame inside the shift (1050), not 950's
     assert (est.mass_kg, est.converged, est.mass_std_kg) == (9_250.0, True, 120.0)
+    assert est.state == "converged"
     assert est.as_json()["mass_error_kg"] == 50.0
     assert est.as_json()["mass_error_pct"] == pytest.approx(50 / 92, abs=0.01)
     assert est.as_json()["grade_error_deg"] == pytest.approx(-0.1, abs=1e-3)
@@ -187,3 +188,28 @@ def test_the_recorded_flags_decide_completion(
 def test_a_log_without_a_shift_has_no_shift_metrics(tmp_path: Path) -> None:
     # e.g. a run whose TCU died before the first request (found by the udp kill test)
     assert _record_tcu_stat(tmp_path / "none.blf", {}, 500) == []
+
+
+@pytest.mark.parametrize(("raw", "state", "converged"), [
+    (0, "nominal", False), (1, "converged", True), (2, "lighter", False)])
+def test_estimate_state_decoded_from_tcu_veh(
+    raw: int, state: str, converged: bool, tmp_path: Path
+) -> None:
+    """TCU_VEH EstState 0/1/2 reach metrics.json as nominal / converged / lighter."""
+    log_path = tmp_path / "veh.blf"
+    recorder = Recorder(log_path, CONTRACT)
+    tcu = Packer(CONTRACT, "TCU")
+    for tick in (50, 150):
+        recorder.record(tcu.pack("TCU_VEH", {
+            "EstVehicleMass": 9_600, "EstRoadGrade": 0.0, "EstMassStd": 300,
+            "EstState": raw}), tick)
+    recorder.close()
+    log = read_log(log_path, CONTRACT, ["TCU_VEH"])
+    marks = ShiftMarks(shift_number=1, source_gear=2, target_gear=3, t0=100, t1=None, t2=None,
+                       t3=None, t3e=None, t4=200, end=200, completed=True, fail_reason=0,
+                       safe_state=False, shift_aborted=False)
+    est = vehicle_estimate_at(log, marks, (9_000.0, 0.0))
+    assert est is not None
+    assert (est.state, est.converged, est.mass_kg) == (state, converged, 9_600.0)
+    assert est.as_json()["state"] == state
+    assert type(est).from_json(est.as_json()) == est

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from dbc.enums import ClutchState
+from dbc.enums import ClutchState, MassEstimateState
 from tcu.imsr.torque_mpc import torque_rate_nm_s
 from tcu.imsr_params import TorqueMpcCalibration
 from tcu.mass_grade import (
@@ -24,6 +24,7 @@ from tcu.mass_grade import (
     MassGradeCalibration,
     MassGradeEstimate,
     MassGradeEstimator,
+    estimate_state,
     jerk_bound_mass_kg,
     longitudinal_sample,
 )
@@ -123,9 +124,11 @@ def test_converges_on_closed_form_data(mass: float, grade: float) -> None:
 def test_lighter_bound_before_convergence(mass: float, grade: float) -> None:
     """Before convergence (the first excited second) a truck the data already place
     under the prior gets an upper bound, the estimate plus two standard errors: on this
-    closed-form drive it comes 0.6-0.7 s in, always over the truth, and goes when the
-    estimate converges; a truck at or over the prior never gets one (the jerk bound
-    keeps the nominal mass: never keener than it)."""
+    closed-form drive it comes 0.6-0.7 s in, over the truth (here the error is noise
+    only; on the plant an early estimate also carries the tip-in's bias, which the
+    standard error does not count: docs/tcu.md), and goes when the estimate converges;
+    a truck at or over the prior gets none on this drive. EstState says Lighter
+    exactly while the bound is set."""
     est = estimator()
     trace = drive(est, Drive(mass, grade), 0, 4_000, noise_n=300.0)
     first = next(k for k, e in trace if e.converged)
@@ -139,14 +142,23 @@ def test_lighter_bound_before_convergence(mass: float, grade: float) -> None:
         assert e.lighter_bound_kg == pytest.approx(e.mass_kg + 2.0 * e.mass_std_kg)
         assert mass <= e.lighter_bound_kg < MassGradeCalibration().prior_mass_kg, k
         assert jerk_bound_mass_kg(e, 25_000.0) == e.lighter_bound_kg
+    for _, e in trace:
+        expected = (MassEstimateState.CONVERGED if e.converged
+                    else MassEstimateState.LIGHTER if e.lighter_bound_kg is not None
+                    else MassEstimateState.NOMINAL)
+        assert estimate_state(e) is expected
+    assert {estimate_state(e) for _, e in trace} >= {MassEstimateState.CONVERGED}
 
 
 def test_jerk_bound_takes_the_lighter_bound_never_above_nominal() -> None:
     unsure = MassGradeEstimate(9_000.0, 0.0, 300.0, converged=False, lighter_bound_kg=9_600.0)
     assert jerk_bound_mass_kg(unsure, 25_000.0) == 9_600.0
     assert jerk_bound_mass_kg(unsure, 8_000.0) == 8_000.0  # a nominal under it wins
-    vague = MassGradeEstimate(386.0, 0.0, 4_090.0, converged=False)  # EV launch, 1->2
-    assert jerk_bound_mass_kg(vague, 25_000.0) == 25_000.0
+    # converged wins over a bound (the estimator never sets both; the rule's order)
+    both = MassGradeEstimate(9_000.0, 0.0, 100.0, converged=True, lighter_bound_kg=9_200.0)
+    assert jerk_bound_mass_kg(both, 25_000.0) == 9_000.0
+    assert estimate_state(both) is MassEstimateState.CONVERGED
+    assert estimate_state(unsure) is MassEstimateState.LIGHTER
 
 
 def test_no_lighter_bound_from_a_vague_estimate() -> None:
@@ -259,7 +271,7 @@ def test_gate_shut_while_shifting() -> None:
     assert longitudinal_sample(_inputs(), P, shifting=True) is None
 
 
-def test_jerk_bound_uses_the_estimate_only_once_converged() -> None:
+def test_jerk_bound_uses_a_converged_estimate_and_not_an_unsure_one() -> None:
     cal = TorqueMpcCalibration()
     nominal = torque_rate_nm_s(P, cal, 4)
     light = MassGradeEstimate(9_200.0, 0.087, 100.0, converged=True)
