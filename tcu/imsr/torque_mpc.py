@@ -387,6 +387,8 @@ class TorqueUnloadMpc(_MpcPhase):
         self._release_nm = 0.0
         #: the clutch's static reserve over the engine torque in this unload's gear, Nm
         self._reserve_nm = 0.0
+        #: the coupled engine drives nothing at t0: its clutch opens at once
+        self._open_at_t0 = False
         #: the planned duration, ms: the envelope, or longer once a release in overrun
         #: has started (:meth:`planned_duration_ms`)
         self._plan_ms = 1.0
@@ -421,13 +423,25 @@ class TorqueUnloadMpc(_MpcPhase):
         self._plan_ms = self._envelope_ms
         self._release_planned = False
         self._start_u = self._u_model.copy()
+        # a coupled engine that drives nothing at t0 (its request and its torque at or
+        # under the open threshold: overrun, a regenerating downshift) carries nothing
+        # the driveline needs; held locked it only drags its friction (-100 to -250 Nm)
+        # onto the input and keeps its speed governor from the target gear's speed, so
+        # its clutch opens at once and the EM alone follows the input torque's envelope
+        # (bench-decel's 3->2: 529 -> 379 ms, 108 -> 31 J; the late close, not a slip
+        # of 400 rpm, then closes it in the recovery)
+        m = self.match.cal
+        self._open_at_t0 = (
+            self._engine_connected and m.enabled
+            and self._u_model[0] <= m.unload_open_torque_nm
+            and inputs.tcu.engine_torque_nm <= m.unload_open_torque_nm
+        )
         # a running engine leaves faster when its clutch is to open (the sooner it is
         # off line, the sooner its speed governor can bring it to the target gear's
         # input speed): its envelope ends when the rest of the input torque's envelope
         # is within the EM's reach, and the EM takes the difference over (its bound is
         # the whole envelope's rest, not its own)
         self._engine_envelope_ms = self._envelope_ms
-        m = self.match.cal
         if self._engine_connected and self._u_model[0] > 0.0 and m.enabled:
             em_max = self._limits(inputs)[2]
             within = self._envelope_ms * max(0.0, 1.0 - em_max / max(total, 1.0))
@@ -462,6 +476,8 @@ class TorqueUnloadMpc(_MpcPhase):
                 delayed = v
         torque = max(abs(delayed), abs(inputs.tcu.engine_torque_nm))
         m = self.match.cal
+        if self._open_at_t0:
+            return 0.0  # the engine drove nothing at t0 (reset)
         if m.enabled:
             if left <= 0.0 and torque <= m.unload_open_torque_nm:
                 return 0.0  # the engine's torque is gone: open at once

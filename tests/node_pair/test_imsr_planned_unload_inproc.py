@@ -37,17 +37,19 @@ def test_a_light_trucks_jerk_bounded_unload_outlasts_the_fixed_time_out(tmp_path
 
 
 def test_an_overrun_release_is_planned_too(tmp_path: Path) -> None:
-    """upshift-2-3 on a 9 t truck requested at 2 s: the 800 Nm have taken it to the
-    engine's governor, the engine drags (-10 % torque) while the EM drives, and the
-    unload's release in overrun lets the clutch go at the 9 t jerk rate (some 250 Nm
-    at 1.5 kNm/s) after the EM's short envelope. Its plan is then the time to the
-    release plus the release; with the envelope alone the sequencer timed the unload
-    out at 400 ms (the run invalid, its retry at -7.9 m/s^3)."""
+    """upshift-2-3 on a 9 t truck on -4 deg requested at 1 s: the engine still drives
+    at t0 and drags once its envelope has ended (the 800 Nm have taken the truck to
+    the governor), and the unload's release in overrun lets the clutch go at the 9 t
+    jerk rate after the EM's short envelope. Its plan is then the time to the release
+    plus the release (414 ms here); with the envelope alone the sequencer timed the
+    unload out at 400 ms. (The case this test was written on, 0 deg requested at 2 s,
+    no longer releases: the engine drives nothing at t0 there, so its clutch opens at
+    once, ``TorqueUnloadMpc``'s open at t0.)"""
     p = SequencerParams()
     assert cli.main(["run", "--scenario", "upshift-2-3", "--strategy", "imsr",
                      "--transport", "inproc", "--no-plots", "--out", str(tmp_path),
-                     "--set", "mass_kg=9000", "--set", "grade_deg=0",
-                     "--set", "request_ms=2000"]) in (0, 3)
+                     "--set", "mass_kg=9000", "--set", "grade_deg=-4",
+                     "--set", "request_ms=1000"]) in (0, 3)
     run = json.loads((tmp_path / "metrics.json").read_text())["runs"][0]
     assert run["valid"], run.get("invalid_reasons")
     (shift,) = run["shifts"]
