@@ -164,7 +164,6 @@ def vehicle_estimate_at(
         mass_kg=float(veh["EstVehicleMass"][i]),
         grade_deg=float(veh["EstRoadGrade"][i]),
         mass_std_kg=float(veh["EstMassStd"][i]),
-        converged=int(veh["EstState"][i]) == MassEstimateState.CONVERGED,
         state=MassEstimateState(int(veh["EstState"][i])).name.lower(),
         true_mass_kg=truth[0],
         true_grade_deg=truth[1],

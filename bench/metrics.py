@@ -287,14 +287,16 @@ class VehicleEstimate:
     mass_kg: float
     grade_deg: float
     mass_std_kg: float
-    #: the TCU took it for its jerk bound (EstState Converged); else :attr:`state` says
-    #: whether it took the nominal mass or the lighter bound
-    converged: bool
     true_mass_kg: float
     true_grade_deg: float
     #: EstState's name, lower case: ``nominal``, ``converged`` or ``lighter`` (the
     #: jerk bound used mass_kg + ``lighter_sigmas`` (2) mass_std_kg, under nominal)
     state: str = "nominal"
+
+    @property
+    def converged(self) -> bool:
+        """The TCU took the estimate itself for its jerk bound (EstState Converged)."""
+        return self.state == "converged"
 
     @property
     def mass_error_kg(self) -> float:
@@ -313,7 +315,6 @@ class VehicleEstimate:
             mass_kg=number("mass_kg"),
             grade_deg=number("grade_deg"),
             mass_std_kg=number("mass_std_kg"),
-            converged=bool(item["converged"]),
             true_mass_kg=number("mass_kg") - number("mass_error_kg"),
             true_grade_deg=number("grade_deg") - number("grade_error_deg"),
             state=str(item.get("state", "converged" if item["converged"] else "nominal")),
